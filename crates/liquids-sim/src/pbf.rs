@@ -1,0 +1,585 @@
+//! Position-based fluids (Macklin & Mueller, SIGGRAPH 2013) with signed-distance boundaries.
+//!
+//! Each substep: predict positions under gravity; find neighbours; iterate Jacobi projections of
+//! the unilateral density constraints `C_i = max(rho_i / rho_0 - 1, 0)` until the mean
+//! compression falls below a tolerance; derive velocities from the positions; smooth them with
+//! XSPH viscosity. Walls enter the density sum through [`WallFraction`] (the share of each
+//! particle's kernel that lies inside the wall), so the constraint itself pushes liquid off the
+//! walls, and every position update goes through continuous collision against each collider
+//! ([`crate::collider`]), so no particle centre ever enters a wall.
+//!
+//! Everything per particle is a pure function of the previous state, and every sum over
+//! neighbours runs in a fixed order, so results are bitwise identical whatever the number of
+//! threads.
+
+use glam::{Vec3, Vec3A};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::collider::{resolve, Collider, Placed};
+use crate::kernel::{CubicSpline, WallFraction};
+use crate::neighbors::{split_mut, Neighbors};
+use crate::{Error, Result};
+
+/// At most this many colliders take part in one simulation.
+pub const MAX_COLLIDERS: usize = 6;
+
+/// Particles per parallel work item.
+const CHUNK: usize = 256;
+
+/// Solver parameters. Lengths in metres, times in seconds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SolverConfig {
+    /// Particle spacing at rest (m): each particle stands for `spacing^3` of liquid.
+    pub spacing: f32,
+    /// Kernel support radius as a multiple of the spacing (2 gives ~33 neighbours).
+    pub support: f32,
+    /// Courant number: the fastest particle moves at most `cfl * spacing` per substep.
+    pub cfl: f32,
+    /// Longest substep (s).
+    pub max_substep: f32,
+    /// Fewest density iterations per substep.
+    pub min_iterations: u32,
+    /// Most density iterations per substep.
+    pub max_iterations: u32,
+    /// Iterate until the mean compression `mean(max(rho/rho_0 - 1, 0))` is below this.
+    pub density_tolerance: f32,
+    /// Constraint-force mixing (relaxation) as a fraction of a typical constraint gradient
+    /// norm; softens the projection near singular configurations.
+    pub relaxation: f32,
+    /// Successive over-relaxation of the Jacobi density projection (1 = none, < 2).
+    pub over_relaxation: f32,
+    /// XSPH viscosity coefficient (dimensionless).
+    pub xsph: f32,
+    /// Skin-friction coefficient `C_f` of the walls (dimensionless): the wall layer of particles
+    /// feels the shear stress `tau = rho C_f |u| u` of a turbulent boundary layer on a smooth wall
+    /// (0.004, textbook value for Re ~ 1e5; Schlichting), `u` the velocity relative to the wall.
+    /// 0 makes the walls free-slip.
+    pub wall_friction: f32,
+    /// Particle centres stay this far from every wall, as a multiple of the spacing. The
+    /// density constraint already holds liquid at half a spacing from walls; this hard limit
+    /// only catches what overshoots.
+    pub wall_margin: f32,
+    /// Gravity (m/s^2), along `-z`.
+    pub gravity: f32,
+    /// A particle faster than this (m/s) means the solver blew up.
+    pub max_speed: f32,
+}
+
+impl Default for SolverConfig {
+    fn default() -> Self {
+        SolverConfig {
+            spacing: 0.0024,
+            support: 2.0,
+            cfl: 1.0,
+            max_substep: 1.0 / 480.0,
+            min_iterations: 2,
+            max_iterations: 40,
+            density_tolerance: 0.008,
+            relaxation: 0.02,
+            over_relaxation: 1.0,
+            xsph: 0.01,
+            wall_friction: 0.004,
+            wall_margin: 0.25,
+            gravity: 9.81,
+            max_speed: 20.0,
+        }
+    }
+}
+
+impl SolverConfig {
+    /// Checks that every parameter is usable.
+    pub fn validate(&self) -> Result<()> {
+        let pos = |v: f32, name: &'static str| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(Error::BadParameter {
+                    name,
+                    value: v as f64,
+                })
+            }
+        };
+        pos(self.spacing, "spacing")?;
+        pos(self.support, "support")?;
+        pos(self.cfl, "cfl")?;
+        pos(self.max_substep, "max_substep")?;
+        pos(self.density_tolerance, "density_tolerance")?;
+        pos(self.max_speed, "max_speed")?;
+        if self.max_iterations == 0 || self.min_iterations > self.max_iterations {
+            return Err(Error::BadParameter {
+                name: "max_iterations",
+                value: self.max_iterations as f64,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Running figures of a simulation.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SolverStats {
+    /// Substeps taken.
+    pub substeps: u64,
+    /// Density iterations taken, summed over substeps.
+    pub iterations: u64,
+    /// Sum over substeps of the mean compression (for the mean).
+    pub density_error_sum: f64,
+    /// Largest mean compression of any substep.
+    pub density_error_max: f64,
+    /// Largest particle speed seen (m/s).
+    pub max_speed: f64,
+    /// Per collider: particle-substeps with a centre inside the solid.
+    pub wall_violations: Vec<u64>,
+    /// Per particle: whether its centre was ever inside a solid.
+    pub ever_inside: Vec<bool>,
+}
+
+impl SolverStats {
+    /// Mean compression over the substeps.
+    pub fn density_error_mean(&self) -> f64 {
+        if self.substeps == 0 {
+            0.0
+        } else {
+            self.density_error_sum / self.substeps as f64
+        }
+    }
+}
+
+/// The liquid: particle positions and velocities, and the solver that advances them.
+#[derive(Clone, Debug)]
+pub struct Fluid {
+    /// Positions (m).
+    pub x: Vec<Vec3>,
+    /// Velocities (m/s).
+    pub v: Vec<Vec3>,
+    cfg: SolverConfig,
+    kernel: CubicSpline,
+    wall: WallFraction,
+    /// Kernel volume of a particle: `1 / sum_j W` over a rest lattice, so that a cubic lattice at
+    /// the rest spacing has exactly the rest density.
+    volume: f32,
+    epsilon: f32,
+}
+
+struct Density {
+    lambda: f32,
+    compression: f32,
+    wall_gradient: Vec3,
+    /// Lower bounds of the distance to each solid.
+    dist: [f32; MAX_COLLIDERS],
+}
+
+impl Fluid {
+    /// A fluid of particles at rest at `positions`.
+    pub fn new(positions: Vec<Vec3>, cfg: SolverConfig) -> Result<Fluid> {
+        cfg.validate()?;
+        let h = cfg.support * cfg.spacing;
+        let kernel = CubicSpline::new(h);
+        let s = cfg.spacing;
+        let reach = (cfg.support.ceil() as i32) + 1;
+        let mut sum = 0.0f64;
+        let mut grad_sq = 0.0f64;
+        for i in -reach..=reach {
+            for j in -reach..=reach {
+                for k in -reach..=reach {
+                    let r = Vec3::new(i as f32, j as f32, k as f32) * s;
+                    let d = r.length();
+                    sum += kernel.value(d) as f64;
+                    if d > 0.0 {
+                        grad_sq += (kernel.derivative(d) as f64).powi(2);
+                    }
+                }
+            }
+        }
+        let volume = (1.0 / sum) as f32;
+        let wall = WallFraction::new(&kernel, s, volume);
+        // Typical denominator of lambda: sum of squared gradients at rest, twice.
+        let epsilon = cfg.relaxation * 2.0 * (volume as f64 * volume as f64 * grad_sq) as f32;
+        let n = positions.len();
+        Ok(Fluid {
+            x: positions,
+            v: vec![Vec3::ZERO; n],
+            cfg,
+            kernel,
+            wall,
+            volume,
+            epsilon,
+        })
+    }
+
+    /// The solver parameters.
+    pub fn config(&self) -> &SolverConfig {
+        &self.cfg
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Whether there are no particles.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// Rest volume of one particle (m^3).
+    pub fn particle_volume(&self) -> f64 {
+        (self.cfg.spacing as f64).powi(3)
+    }
+
+    /// The substep length the Courant condition allows now (s).
+    fn stable_dt(&self) -> f32 {
+        let vmax = self.v.iter().map(|v| v.length()).fold(0.0f32, f32::max);
+        let vmax = vmax + self.cfg.gravity * self.cfg.max_substep;
+        (self.cfg.cfl * self.cfg.spacing / vmax.max(1e-6)).min(self.cfg.max_substep)
+    }
+
+    /// Advances from `t0` to `t1` (s) in substeps of equal length.
+    pub fn advance(
+        &mut self,
+        colliders: &[Collider],
+        t0: f64,
+        t1: f64,
+        stats: Option<&mut SolverStats>,
+    ) -> Result<()> {
+        if colliders.len() > MAX_COLLIDERS {
+            return Err(Error::TooManyColliders(colliders.len()));
+        }
+        let span = t1 - t0;
+        if span <= 0.0 {
+            return Ok(());
+        }
+        let n = (span / self.stable_dt() as f64).ceil().max(1.0) as usize;
+        let dt = span / n as f64;
+        let mut stats = stats;
+        for k in 0..n {
+            let t = t0 + k as f64 * dt;
+            self.substep(colliders, t, dt, stats.as_deref_mut())?;
+        }
+        Ok(())
+    }
+
+    fn substep(
+        &mut self,
+        colliders: &[Collider],
+        t: f64,
+        dt64: f64,
+        stats: Option<&mut SolverStats>,
+    ) -> Result<()> {
+        let dt = dt64 as f32;
+        let cfg = &self.cfg;
+        let h = self.kernel.support();
+        let margin = cfg.wall_margin * cfg.spacing;
+        let from: Vec<Placed> = colliders.iter().map(|c| Placed::at(c, t)).collect();
+        let to: Vec<Placed> = colliders.iter().map(|c| Placed::at(c, t + dt64)).collect();
+        let g = Vec3::new(0.0, 0.0, -cfg.gravity);
+
+        // Predict, with continuous collision against the moving solids.
+        let v_pred: Vec<Vec3> = self.v.par_iter().map(|v| *v + g * dt).collect();
+        let mut xp: Vec<Vec3> = self
+            .x
+            .par_iter()
+            .with_min_len(CHUNK)
+            .zip(&v_pred)
+            .map(|(&x, &v)| {
+                let mut p = x + v * dt;
+                for (f, tt) in from.iter().zip(&to) {
+                    p = resolve(f.shape, &f.bounds, &f.pose, &tt.pose, x, p, margin);
+                }
+                p
+            })
+            .collect();
+
+        let nb = Neighbors::build(&xp, h);
+        let start = xp.clone();
+        let far = h + margin;
+        // Distance and normal to each solid at the start of the iterations. Within the substep
+        // the wall term uses their first-order expansion (displacements are a small fraction of
+        // a spacing); the collision test uses the rigorous bound `d0 - |moved|`.
+        let start_dist: Vec<([f32; MAX_COLLIDERS], [Vec3; MAX_COLLIDERS])> = xp
+            .par_iter()
+            .with_min_len(CHUNK)
+            .map(|&p| {
+                let mut d = [f32::INFINITY; MAX_COLLIDERS];
+                let mut n = [Vec3::ZERO; MAX_COLLIDERS];
+                for (b, c) in to.iter().enumerate() {
+                    (d[b], n[b]) = c.distance(p, far);
+                }
+                (d, n)
+            })
+            .collect();
+        let (kernel, wall, vol, eps) = (&self.kernel, &self.wall, self.volume, self.epsilon);
+        let w0 = kernel.value(0.0) * vol;
+        let mut iterations = 0u32;
+        let mut compression;
+        // Kernel gradients of every neighbour pair, shared by the two passes of an iteration.
+        // (SIMD-width vectors for the pair loops.)
+        let mut grads = vec![Vec3A::ZERO; nb.indices.len()];
+        let omega = cfg.over_relaxation;
+        loop {
+            let xa: Vec<Vec3A> = xp.iter().map(|&p| p.into()).collect();
+            let dens: Vec<Density> = split_mut(&mut grads, &nb.offsets)
+                .into_par_iter()
+                .with_min_len(CHUNK)
+                .enumerate()
+                .map(|(i, gs)| {
+                    let p = xp[i];
+                    let pa = xa[i];
+                    let mut rho = w0;
+                    let mut grad = Vec3A::ZERO;
+                    let mut sq = 0.0f32;
+                    for (&j, gw) in nb.of(i).iter().zip(gs.iter_mut()) {
+                        let r = pa - xa[j as usize];
+                        let d = r.length();
+                        rho += vol * kernel.value(d);
+                        *gw = r * (vol * kernel.derivative(d) / d.max(1e-9));
+                        grad += *gw;
+                        sq += gw.length_squared();
+                    }
+                    let moved = (p - start[i]).length();
+                    let mut wall_gradient = Vec3::ZERO;
+                    let mut dist = [f32::INFINITY; MAX_COLLIDERS];
+                    let (d0, n0) = &start_dist[i];
+                    for (b, c) in to.iter().enumerate() {
+                        let lower = d0[b] - moved;
+                        dist[b] = lower;
+                        if lower >= far {
+                            continue;
+                        }
+                        let (d, n) = if n0[b] == Vec3::ZERO {
+                            c.distance(p, far)
+                        } else {
+                            (d0[b] + n0[b].dot(p - start[i]), n0[b])
+                        };
+                        let (phi, dphi) = wall.eval(d);
+                        rho += phi;
+                        wall_gradient += n * dphi;
+                    }
+                    grad += Vec3A::from(wall_gradient);
+                    sq += grad.length_squared();
+                    let compression = (rho - 1.0).max(0.0);
+                    Density {
+                        lambda: -compression / (sq + eps),
+                        compression,
+                        wall_gradient,
+                        dist,
+                    }
+                })
+                .collect();
+            compression =
+                dens.iter().map(|d| d.compression as f64).sum::<f64>() / xp.len().max(1) as f64;
+            if (iterations >= cfg.min_iterations && compression < cfg.density_tolerance as f64)
+                || iterations >= cfg.max_iterations
+            {
+                break;
+            }
+            iterations += 1;
+            let lambda: Vec<f32> = dens.iter().map(|d| d.lambda * omega).collect();
+            xp = (0..xp.len())
+                .into_par_iter()
+                .with_min_len(CHUNK)
+                .map(|i| {
+                    let p = xp[i];
+                    let li = lambda[i];
+                    let mut dp = Vec3A::from(dens[i].wall_gradient * li);
+                    let o = nb.offsets[i] as usize;
+                    for (k, &j) in nb.of(i).iter().enumerate() {
+                        dp += grads[o + k] * (li + lambda[j as usize]);
+                    }
+                    let dp = Vec3::from(dp);
+                    let step = dp.length();
+                    let mut q = p + dp;
+                    for (b, c) in to.iter().enumerate() {
+                        if dens[i].dist[b] - step < margin {
+                            q = resolve(c.shape, &c.bounds, &c.pose, &c.pose, p, q, margin);
+                        }
+                    }
+                    q
+                })
+                .collect();
+        }
+
+        // Velocities from positions, then XSPH smoothing.
+        let inv_dt = 1.0 / dt;
+        let v_new: Vec<Vec3> = xp
+            .par_iter()
+            .zip(&self.x)
+            .map(|(p, x)| (*p - *x) * inv_dt)
+            .collect();
+        let xsph = cfg.xsph;
+        let v_smooth: Vec<Vec3> = (0..xp.len())
+            .into_par_iter()
+            .with_min_len(CHUNK)
+            .map(|i| {
+                let mut acc = Vec3::ZERO;
+                for &j in nb.of(i) {
+                    let d = (xp[i] - xp[j as usize]).length();
+                    acc += (v_new[j as usize] - v_new[i]) * (vol * kernel.value(d));
+                }
+                v_new[i] + acc * xsph
+            })
+            .collect();
+
+        // Wall friction and the leak check, at the final positions.
+        let contact = cfg.spacing;
+        let friction = cfg.wall_friction;
+        let walls: Vec<(Vec3, u64)> = (0..xp.len())
+            .into_par_iter()
+            .with_min_len(CHUNK)
+            .map(|i| {
+                let p = xp[i];
+                let mut v = v_smooth[i];
+                let mut inside = 0u64;
+                for (b, (f, c)) in from.iter().zip(&to).enumerate() {
+                    let (d, n) = c.distance(p, contact);
+                    if d < 0.0 {
+                        inside |= 1 << b;
+                    }
+                    if d < contact && friction * c.friction > 0.0 && n != Vec3::ZERO {
+                        // Velocity of the wall at p, from its motion over the substep.
+                        let local = c.pose.inverse_apply(p);
+                        let vw = (p - f.pose.apply(local)) * inv_dt;
+                        let rel = v - vw;
+                        let normal = n * rel.dot(n);
+                        let tangential = rel - normal;
+                        let damp = 1.0
+                            / (1.0
+                                + dt * friction * c.friction * tangential.length() / cfg.spacing);
+                        v = vw + normal + tangential * damp;
+                    }
+                }
+                (v, inside)
+            })
+            .collect();
+
+        let mut vmax = 0.0f32;
+        for (v, _) in &walls {
+            let s = v.length();
+            if !s.is_finite() {
+                return Err(Error::BlowUp {
+                    time_s: t + dt64,
+                    speed: f64::NAN,
+                });
+            }
+            vmax = vmax.max(s);
+        }
+        if vmax > cfg.max_speed {
+            return Err(Error::BlowUp {
+                time_s: t + dt64,
+                speed: vmax as f64,
+            });
+        }
+        self.x = xp;
+        self.v = walls.iter().map(|w| w.0).collect();
+
+        if let Some(st) = stats {
+            st.substeps += 1;
+            st.iterations += iterations as u64;
+            st.density_error_sum += compression;
+            st.density_error_max = st.density_error_max.max(compression);
+            st.max_speed = st.max_speed.max(vmax as f64);
+            if st.wall_violations.len() != colliders.len() {
+                st.wall_violations = vec![0; colliders.len()];
+            }
+            if st.ever_inside.len() != self.x.len() {
+                st.ever_inside = vec![false; self.x.len()];
+            }
+            for (i, (_, bits)) in walls.iter().enumerate() {
+                if *bits != 0 {
+                    st.ever_inside[i] = true;
+                    for (b, w) in st.wall_violations.iter_mut().enumerate() {
+                        if bits & (1 << b) != 0 {
+                            *w += 1;
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Mean and largest compression `max(rho/rho_0 - 1, 0)` of the current state.
+    pub fn compression(&self, colliders: &[Collider], t: f64) -> (f64, f64) {
+        let h = self.kernel.support();
+        let nb = Neighbors::build(&self.x, h);
+        let to: Vec<Placed> = colliders.iter().map(|c| Placed::at(c, t)).collect();
+        let c: Vec<f32> = (0..self.x.len())
+            .into_par_iter()
+            .map(|i| {
+                let p = self.x[i];
+                let mut rho = self.volume * self.kernel.value(0.0);
+                for &j in nb.of(i) {
+                    rho += self.volume * self.kernel.value((p - self.x[j as usize]).length());
+                }
+                for c in &to {
+                    rho += self.wall.eval(c.distance(p, h).0).0;
+                }
+                (rho - 1.0).max(0.0)
+            })
+            .collect();
+        let mean = c.iter().map(|&x| x as f64).sum::<f64>() / c.len().max(1) as f64;
+        (mean, c.iter().copied().fold(0.0f32, f32::max) as f64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use liquids_scene::{Pose, Tank};
+    use std::sync::Arc;
+
+    fn block(n: [usize; 3], s: f32, origin: Vec3) -> Vec<Vec3> {
+        let mut v = Vec::new();
+        for k in 0..n[2] {
+            for j in 0..n[1] {
+                for i in 0..n[0] {
+                    v.push(origin + (Vec3::new(i as f32, j as f32, k as f32) + 0.5) * s);
+                }
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn rest_lattice_has_rest_density() {
+        let cfg = SolverConfig {
+            spacing: 0.01,
+            ..Default::default()
+        };
+        let f = Fluid::new(block([12, 12, 12], 0.01, Vec3::ZERO), cfg).unwrap();
+        let (mean, max) = f.compression(&[], 0.0);
+        // Interior particles sit exactly at rest density; none is compressed.
+        assert!(mean < 1e-5 && max < 1e-4, "{mean} {max}");
+    }
+
+    #[test]
+    fn liquid_at_rest_in_a_tank_stays_in_and_incompressible() {
+        let s = 0.005;
+        let cfg = SolverConfig {
+            spacing: s,
+            ..Default::default()
+        };
+        let tank = Tank {
+            size: Vec3::new(0.06, 0.04, 0.1),
+            thickness: 0.004,
+        };
+        let col = vec![Collider::fixed("tank", Arc::new(tank), Pose::IDENTITY)];
+        let mut f = Fluid::new(block([12, 8, 8], s, Vec3::ZERO), cfg).unwrap();
+        let mut st = SolverStats::default();
+        for k in 0..30 {
+            f.advance(&col, k as f64 / 60.0, (k + 1) as f64 / 60.0, Some(&mut st))
+                .unwrap();
+        }
+        assert_eq!(st.wall_violations, vec![0]);
+        assert!(
+            st.density_error_mean() < 0.01,
+            "{}",
+            st.density_error_mean()
+        );
+        let top = f.x.iter().map(|p| p.z).fold(0.0f32, f32::max);
+        assert!(top < 0.045 && top > 0.03, "surface at {top}");
+        assert!(st.max_speed < 0.5, "{}", st.max_speed);
+    }
+}

@@ -1,0 +1,167 @@
+//! Integration tests of the solver: a short coarse pour and a coarse dam break.
+
+use std::path::Path;
+
+use liquids_scene::{ContainerKind, SceneConfig, Trajectory};
+use liquids_sim::dam_break::{self, DamBreakConfig};
+use liquids_sim::pour::{read_meta, read_poses};
+use liquids_sim::{simulate, Error, FramesReader, Preset, SimConfig, SolverConfig};
+
+fn coarse_pour() -> SimConfig {
+    let scene = SceneConfig {
+        source: ContainerKind::Cup,
+        target: ContainerKind::Bowl,
+        fill: 0.9,
+        trajectory: Trajectory::Fast,
+    };
+    let mut cfg = SimConfig::new(scene, Preset::Quick);
+    cfg.solver.spacing = 0.006;
+    cfg.seconds = 3.0;
+    cfg.settle_seconds = 0.2;
+    cfg.seed = 7;
+    cfg
+}
+
+fn run_with_threads(cfg: &SimConfig, out: &Path, threads: usize) -> liquids_sim::SimReport {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| simulate(cfg, out, &mut |_| {})).unwrap()
+}
+
+#[test]
+fn coarse_pour_keeps_liquid_out_of_walls_incompressible_and_is_deterministic() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = coarse_pour();
+    let a = dir.path().join("one");
+    let b = dir.path().join("two");
+    let r1 = run_with_threads(&cfg, &a, 1);
+    let r2 = run_with_threads(&cfg, &b, 2);
+
+    // Same bytes whatever the thread count.
+    let pa = std::fs::read(a.join("particles.lqp")).unwrap();
+    let pb = std::fs::read(b.join("particles.lqp")).unwrap();
+    assert!(pa == pb, "particle files differ between 1 and 2 threads");
+    assert_eq!(
+        std::fs::read(a.join("poses.json")).unwrap(),
+        std::fs::read(b.join("poses.json")).unwrap()
+    );
+    assert_eq!(r1.substeps, r2.substeps);
+
+    // No leaks, bounded compression, volume conserved, liquid actually poured.
+    assert_eq!(r1.leaks.particles_ever_inside, 0, "{:?}", r1.leaks);
+    assert!(
+        r1.density_error_mean <= 0.01,
+        "mean density error {}",
+        r1.density_error_mean
+    );
+    assert!(r1.volume.seeding_error.abs() < 0.05, "{:?}", r1.volume);
+    assert_eq!(r1.volume.change, 0.0);
+    assert!(
+        r1.fractions.in_source < 0.9,
+        "nothing poured: {:?}",
+        r1.fractions
+    );
+    assert!(r1.particles > 300);
+    let f = &r1.fractions;
+    assert!((f.in_target + f.in_source + f.on_table + f.elsewhere - 1.0).abs() < 1e-9);
+
+    // The files say what they hold.
+    let meta = read_meta(&a).unwrap();
+    assert_eq!(meta.id, "cup-bowl-90-fast");
+    assert_eq!(meta.config, cfg);
+    assert_eq!(meta.quality.particles, r1.particles);
+    let poses = read_poses(&a).unwrap();
+    assert_eq!(poses.frames.len(), 90);
+    assert!((poses.frames[60].tilt_deg - 36.0).abs() < 1e-9);
+    let mut reader = FramesReader::open(&a).unwrap();
+    assert_eq!((reader.len(), reader.particles()), (90, r1.particles));
+    let last = reader.frame(89).unwrap();
+    assert!(last.positions.iter().all(|p| p.z > 0.0 && p.is_finite()));
+}
+
+#[test]
+fn blow_up_stops_with_the_frame_and_leaves_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = coarse_pour();
+    cfg.settle_seconds = 0.0;
+    // A speed bound that gravity alone exceeds within the first frames.
+    cfg.solver.max_speed = 0.05;
+    let out = dir.path().join("sim");
+    let err = simulate(&cfg, &out, &mut |_| {}).unwrap_err();
+    match &err {
+        Error::BlowUpInFrame { frame, .. } => assert!(*frame >= 1 && *frame < 10, "{err}"),
+        other => panic!("unexpected error {other}"),
+    }
+    assert!(err.to_string().contains("frame"));
+    assert!(!out.exists());
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        0,
+        "temporary directory left behind"
+    );
+}
+
+#[test]
+fn bad_settings_are_refused_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sim");
+    let mut cfg = coarse_pour();
+    cfg.seconds = 0.0;
+    assert!(matches!(
+        simulate(&cfg, &out, &mut |_| {}),
+        Err(Error::BadDuration(_))
+    ));
+    let mut cfg = coarse_pour();
+    cfg.scene.fill = 1.0;
+    assert!(simulate(&cfg, &out, &mut |_| {})
+        .unwrap_err()
+        .to_string()
+        .contains("fill"));
+    let mut cfg = coarse_pour();
+    cfg.solver = SolverConfig {
+        spacing: -1.0,
+        ..cfg.solver
+    };
+    assert!(simulate(&cfg, &out, &mut |_| {}).is_err());
+    assert!(!out.exists());
+    // An existing output is never overwritten.
+    std::fs::create_dir(&out).unwrap();
+    assert!(matches!(
+        simulate(&coarse_pour(), &out, &mut |_| {}),
+        Err(Error::OutputExists(_))
+    ));
+}
+
+#[test]
+fn coarse_dam_break_follows_martin_and_moyce() {
+    let reference = dam_break::parse_reference(dam_break::MARTIN_MOYCE_CSV).unwrap();
+    let cfg = DamBreakConfig {
+        solver: SolverConfig {
+            spacing: 0.0057,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let r = dam_break::run(&cfg, &reference, &mut |_, _| {}).unwrap();
+    assert_eq!(r.leaked_particles, 0);
+    assert!(
+        r.mean_abs_relative_error < 0.15,
+        "MARE {}",
+        r.mean_abs_relative_error
+    );
+    // The front advances monotonically and the column drains.
+    let s = &r.samples;
+    assert!(s.windows(2).all(|w| w[1].1 >= w[0].1 - 0.003));
+    assert!(s.last().unwrap().2 < 0.5 * s[0].2, "{:?}", s.last());
+    let dir = tempfile::tempdir().unwrap();
+    dam_break::write(&r, dir.path()).unwrap();
+    let csv = std::fs::read_to_string(dir.path().join("dam-break.csv")).unwrap();
+    assert!(csv.starts_with("t_s,front_m,height_m\n"));
+    assert_eq!(csv.lines().count(), s.len() + 1);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("dam-break.json")).unwrap())
+            .unwrap();
+    assert!(json["a_m"].as_f64().unwrap() > 0.05);
+}

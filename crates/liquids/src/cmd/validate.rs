@@ -1,0 +1,98 @@
+//! `liquids validate dam-break`: the solver against Martin & Moyce (1952).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Parser, ValueEnum};
+use liquids_sim::dam_break::{self, DamBreakConfig};
+use liquids_sim::Preset;
+
+use crate::progress::bar;
+
+/// Which validation to run.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum Case {
+    /// A square column of width a, height 2a, released in a tank (Martin & Moyce 1952).
+    DamBreak,
+}
+
+#[derive(Parser)]
+pub struct Args {
+    /// The validation case.
+    case: Case,
+    /// Output directory (created).
+    #[arg(long)]
+    out: PathBuf,
+    /// Resolution preset: quick, default or fine.
+    #[arg(long, default_value = "default")]
+    preset: String,
+    /// Experimental surge front table (`T,Z` CSV); defaults to the built-in Martin & Moyce data.
+    #[arg(long)]
+    reference: Option<PathBuf>,
+    /// Maximum mean absolute relative error of the surge front for the check to pass.
+    #[arg(long, default_value_t = 0.08)]
+    tolerance: f64,
+}
+
+pub fn run(args: Args, quiet: bool) -> Result<()> {
+    match args.case {
+        Case::DamBreak => dam(args, quiet),
+    }
+}
+
+fn dam(args: Args, quiet: bool) -> Result<()> {
+    let preset: Preset = args.preset.parse().context("--preset")?;
+    let text = match &args.reference {
+        Some(p) => {
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
+        }
+        None => dam_break::MARTIN_MOYCE_CSV.to_string(),
+    };
+    let reference = dam_break::parse_reference(&text)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| {
+            format!(
+                "parsing {}",
+                args.reference
+                    .as_ref()
+                    .map_or("built-in table".into(), |p| p.display().to_string())
+            )
+        })?;
+    let cfg = DamBreakConfig {
+        solver: preset.solver(),
+        ..Default::default()
+    };
+    let pb = bar(0, "samples", quiet);
+    pb.set_prefix("dam-break");
+    let report = dam_break::run(&cfg, &reference, &mut |done, total| {
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+    })?;
+    pb.finish_and_clear();
+    dam_break::write(&report, &args.out)
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    println!("T      Z(M&M)  Z(sim)  error");
+    for c in &report.comparison {
+        println!(
+            "{:5.2}  {:6.2}  {:6.2}  {:+6.1}%",
+            c.t,
+            c.z_reference,
+            c.z_simulated,
+            100.0 * c.relative_error
+        );
+    }
+    println!(
+        "dam break: a = {:.4} m, {} particles, {} substeps, {:.1} s; surge front mean |relative error| {:.2}% (limit {:.0}%); leaked particles {}",
+        report.a_m,
+        report.particles,
+        report.substeps,
+        report.wall_time_s,
+        100.0 * report.mean_abs_relative_error,
+        100.0 * args.tolerance,
+        report.leaked_particles
+    );
+    if report.mean_abs_relative_error > args.tolerance || report.leaked_particles > 0 {
+        anyhow::bail!("dam break check failed (results in {})", args.out.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,40 @@
+//! `liquids`: simulate, render and learn pouring liquids.
+
+use clap::{Parser, Subcommand};
+
+mod cmd;
+mod progress;
+
+/// Teach machines to see liquids: simulate pouring, validate the solver.
+#[derive(Parser)]
+#[command(name = "liquids", version, about)]
+struct Cli {
+    /// No progress bars.
+    #[arg(long, global = true)]
+    quiet: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Simulate one pouring scene, or all 81 with --all.
+    Simulate(cmd::simulate::Args),
+    /// Validate the liquid solver against experiments.
+    Validate(cmd::validate::Args),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Simulate(a) => cmd::simulate::run(a, cli.quiet),
+        Command::Validate(a) => cmd::validate::run(a, cli.quiet),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e}");
+        for cause in e.chain().skip(1) {
+            eprintln!("  caused by: {cause}");
+        }
+        std::process::exit(1);
+    }
+}
