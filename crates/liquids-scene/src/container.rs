@@ -3,9 +3,6 @@
 //! Every container stands on its base at `z = 0` of its local frame with its axis along `+z`.
 //! Sizes are kitchen sizes in metres; [`Container::capacity`] gives the brimful volume.
 
-use std::fmt;
-use std::str::FromStr;
-
 use glam::{Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 
@@ -55,48 +52,20 @@ impl ContainerKind {
         ContainerKind::FruitBowl,
     ];
 
-    /// The command-line name (`dog-dish`).
-    pub fn name(self) -> &'static str {
-        match self {
-            ContainerKind::Cup => "cup",
-            ContainerKind::Bottle => "bottle",
-            ContainerKind::Mug => "mug",
-            ContainerKind::Bowl => "bowl",
-            ContainerKind::DogDish => "dog-dish",
-            ContainerKind::FruitBowl => "fruit-bowl",
-        }
-    }
-
     /// Whether this kind is one of the sources.
     pub fn is_source(self) -> bool {
         Self::SOURCES.contains(&self)
     }
 }
 
-impl fmt::Display for ContainerKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for ContainerKind {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        Self::ALL
-            .iter()
-            .copied()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| Error::UnknownName {
-                what: "container",
-                given: s.to_string(),
-                valid: Self::ALL
-                    .iter()
-                    .map(|k| k.name())
-                    .collect::<Vec<_>>()
-                    .join(", "),
-            })
-    }
-}
+crate::cli_names!(ContainerKind, "container", {
+    Cup => "cup",
+    Bottle => "bottle",
+    Mug => "mug",
+    Bowl => "bowl",
+    DogDish => "dog-dish",
+    FruitBowl => "fruit-bowl",
+});
 
 /// A mug handle: half a torus in the local `x`-`z` plane on the `+x` side, its ends buried in
 /// the mug's wall.

@@ -9,6 +9,7 @@
 
 pub mod container;
 pub mod mesh;
+mod names;
 pub mod pose;
 pub mod profile;
 pub mod scene;

@@ -1,11 +1,6 @@
 //! Pouring trajectories: tilt of the source about the horizontal axis through its lip.
 
-use std::fmt;
-use std::str::FromStr;
-
 use serde::{Deserialize, Serialize};
-
-use crate::{Error, Result};
 
 /// The three pours of the specification (angles in degrees, times in seconds).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -23,15 +18,6 @@ pub enum Trajectory {
 impl Trajectory {
     /// All trajectories.
     pub const ALL: [Trajectory; 3] = [Trajectory::Slow, Trajectory::Fast, Trajectory::Partial];
-
-    /// The command-line name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Trajectory::Slow => "slow",
-            Trajectory::Fast => "fast",
-            Trajectory::Partial => "partial",
-        }
-    }
 
     /// Tilt angle (degrees) at time `t` (seconds); 0 is upright, 90 is lying on its side.
     /// Times before 0 give the upright pose.
@@ -53,30 +39,11 @@ impl Trajectory {
     }
 }
 
-impl fmt::Display for Trajectory {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Trajectory {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        Self::ALL
-            .iter()
-            .copied()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| Error::UnknownName {
-                what: "trajectory",
-                given: s.to_string(),
-                valid: Self::ALL
-                    .iter()
-                    .map(|k| k.name())
-                    .collect::<Vec<_>>()
-                    .join(", "),
-            })
-    }
-}
+crate::cli_names!(Trajectory, "trajectory", {
+    Slow => "slow",
+    Fast => "fast",
+    Partial => "partial",
+});
 
 #[cfg(test)]
 mod tests {

@@ -11,9 +11,7 @@
 //! The directory is assembled under a temporary name beside it and renamed when complete, so a
 //! directory with the final name is always a finished simulation.
 
-use std::fmt;
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -45,15 +43,6 @@ impl Preset {
     /// All presets.
     pub const ALL: [Preset; 3] = [Preset::Quick, Preset::Default, Preset::Fine];
 
-    /// The command-line name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Preset::Quick => "quick",
-            Preset::Default => "default",
-            Preset::Fine => "fine",
-        }
-    }
-
     /// The particle spacing (m) of this preset.
     pub fn spacing(self) -> f32 {
         match self {
@@ -72,30 +61,11 @@ impl Preset {
     }
 }
 
-impl fmt::Display for Preset {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Preset {
-    type Err = liquids_scene::Error;
-    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
-        Self::ALL
-            .iter()
-            .copied()
-            .find(|p| p.name() == s)
-            .ok_or_else(|| liquids_scene::Error::UnknownName {
-                what: "preset",
-                given: s.to_string(),
-                valid: Self::ALL
-                    .iter()
-                    .map(|p| p.name())
-                    .collect::<Vec<_>>()
-                    .join(", "),
-            })
-    }
-}
+liquids_scene::cli_names!(Preset, "preset", {
+    Quick => "quick",
+    Default => "default",
+    Fine => "fine",
+});
 
 /// Everything that determines one simulation's output bytes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
