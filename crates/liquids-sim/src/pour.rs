@@ -366,10 +366,14 @@ fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
     std::fs::rename(&tmp, path).map_err(io_err(path))
 }
 
+fn is_empty_dir(dir: &Path) -> bool {
+    std::fs::read_dir(dir).is_ok_and(|mut d| d.next().is_none())
+}
+
 /// Whether `dir` holds a finished simulation of exactly `cfg`: `Ok(true)` if so, `Ok(false)`
 /// if `dir` does not exist, an error if it holds something else.
 pub fn is_done(dir: &Path, cfg: &SimConfig) -> Result<bool> {
-    if !dir.exists() {
+    if !dir.exists() || is_empty_dir(dir) {
         return Ok(false);
     }
     match read_meta(dir) {
@@ -378,7 +382,7 @@ pub fn is_done(dir: &Path, cfg: &SimConfig) -> Result<bool> {
     }
 }
 
-/// Runs the simulation of `cfg` into the directory `out` (created; must not exist), calling
+/// Runs the simulation of `cfg` into the directory `out` (created; must not exist or be empty), calling
 /// `progress` as it goes. Returns the quality figures, also written to `out/sim.json`.
 pub fn simulate(
     cfg: &SimConfig,
@@ -387,7 +391,10 @@ pub fn simulate(
 ) -> Result<SimReport> {
     cfg.validate()?;
     if out.exists() {
-        return Err(Error::OutputExists(out.to_path_buf()));
+        if !is_empty_dir(out) {
+            return Err(Error::OutputExists(out.to_path_buf()));
+        }
+        std::fs::remove_dir(out).map_err(io_err(out))?;
     }
     let started = Instant::now();
     let name = out

@@ -126,12 +126,14 @@ fn bad_settings_are_refused_before_anything_is_written() {
     };
     assert!(simulate(&cfg, &out, &mut |_| {}).is_err());
     assert!(!out.exists());
-    // An existing output is never overwritten.
+    // An existing output is never overwritten (an empty directory may be used).
     std::fs::create_dir(&out).unwrap();
+    std::fs::write(out.join("notes.txt"), b"mine").unwrap();
     assert!(matches!(
         simulate(&coarse_pour(), &out, &mut |_| {}),
         Err(Error::OutputExists(_))
     ));
+    assert_eq!(std::fs::read(out.join("notes.txt")).unwrap(), b"mine");
 }
 
 #[test]
