@@ -91,9 +91,16 @@ impl SceneConfig {
 
 /// Vertical gap (m) between the source's base and the target's top at t = 0.
 pub const CLEARANCE: f32 = 0.02;
-/// Where the lip sits over the target, as a fraction of the target's rim radius towards the
-/// source.
-pub const LIP_OFFSET: f32 = 0.35;
+/// Where the lip sits over the target, as a fraction of the target's inner rim radius towards
+/// the source. A bottle's narrow neck shoots a jet that carries well past the lip, so its lip
+/// sits just inside the near rim (0.9) and the jet lands in the target; cups and mugs pour a
+/// sheet that falls close to the lip, so theirs sits nearer the middle (0.35).
+pub fn lip_offset(source: ContainerKind) -> f32 {
+    match source {
+        ContainerKind::Bottle => 0.9,
+        _ => 0.35,
+    }
+}
 
 /// A pouring scene, in world coordinates: metres, `z` up, the table top at `z = 0`, the target
 /// centred at the origin, the source on the `+x` side pouring towards `-x`.
@@ -124,7 +131,11 @@ impl Scene {
         let fill_height = source.fill_height(config.fill)?;
         let lip = source.lip();
         let rim = target.cavity.radius_at(target.cavity.z_spill);
-        let pivot = Vec3::new(LIP_OFFSET * rim, 0.0, target.height() + CLEARANCE + lip.z);
+        let pivot = Vec3::new(
+            lip_offset(config.source) * rim,
+            0.0,
+            target.height() + CLEARANCE + lip.z,
+        );
         Ok(Scene {
             config,
             source,
