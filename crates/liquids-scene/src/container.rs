@@ -15,17 +15,17 @@ use crate::{Error, Result};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ContainerKind {
-    /// A tapered drinking cup, ~250 ml.
+    /// A tapered drinking cup, ~257 ml.
     Cup,
-    /// A bottle with shoulders and a narrow neck, ~330 ml.
+    /// A bottle with shoulders and a narrow neck, ~337 ml.
     Bottle,
-    /// A straight-sided mug with a handle, ~350 ml.
+    /// A straight-sided mug with a handle, ~382 ml.
     Mug,
-    /// A round cereal bowl on a foot ring, ~650 ml.
+    /// A round cereal bowl on a foot ring, ~786 ml.
     Bowl,
-    /// A wide, low dog dish with a thick rolled rim, ~1.3 l.
+    /// A wide, low dog dish with a thick rolled rim, ~1.8 l.
     DogDish,
-    /// A wide, shallow fruit bowl on a pedestal foot, ~1.5 l.
+    /// A wide, shallow fruit bowl on a pedestal foot, ~2.1 l.
     FruitBowl,
 }
 

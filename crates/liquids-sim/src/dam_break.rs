@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::collider::Collider;
 use crate::pbf::{Fluid, SolverConfig, SolverStats};
-use crate::{io_err, Error, Result, CODE_VERSION};
+use crate::{io_err, write_atomic, Error, Result, CODE_VERSION};
 
 /// The surge-front table of Martin & Moyce (1952), as shipped in `data/`.
 pub const MARTIN_MOYCE_CSV: &str = include_str!("../data/martin-moyce-1952-surge-front.csv");
@@ -261,16 +261,13 @@ pub fn write(report: &DamBreakReport, dir: &Path) -> Result<()> {
     for (t, f, h) in &report.samples {
         csv.push_str(&format!("{t:.6},{f:.6},{h:.6}\n"));
     }
-    let put = |name: &str, bytes: &[u8]| -> Result<()> {
-        let path = dir.join(name);
-        let tmp = dir.join(format!(".{name}.tmp"));
-        std::fs::write(&tmp, bytes).map_err(io_err(&tmp))?;
-        std::fs::rename(&tmp, &path).map_err(io_err(&path))
-    };
-    put("dam-break.csv", csv.as_bytes())?;
+    write_atomic(&dir.join("dam-break.csv"), csv.as_bytes())?;
     let path = dir.join("dam-break.json");
-    let json = serde_json::to_vec_pretty(report).map_err(|source| Error::Json { path, source })?;
-    put("dam-break.json", &json)
+    let json = serde_json::to_vec_pretty(report).map_err(|source| Error::Json {
+        path: path.clone(),
+        source,
+    })?;
+    write_atomic(&path, &json)
 }
 
 #[cfg(test)]

@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 use crate::collider::Collider;
 use crate::frames::{write_ply, Frame, FramesWriter};
 use crate::pbf::{Fluid, SolverConfig, SolverStats};
-use crate::{io_err, Error, Result, CODE_VERSION};
+use crate::{io_err, write_atomic, Error, Result, CODE_VERSION};
 
 /// Resolution presets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -360,12 +360,6 @@ pub enum Progress {
     },
 }
 
-fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, bytes).map_err(io_err(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io_err(path))
-}
-
 fn is_empty_dir(dir: &Path) -> bool {
     std::fs::read_dir(dir).is_ok_and(|mut d| d.next().is_none())
 }
@@ -524,7 +518,7 @@ fn run(
         path: poses_path.clone(),
         source,
     })?;
-    atomic_write(&poses_path, &json)?;
+    write_atomic(&poses_path, &json)?;
     let meta = SimMeta {
         format: "liquids-sim/1".into(),
         id: cfg.scene.id(),
@@ -549,6 +543,6 @@ fn run(
         path: meta_path.clone(),
         source,
     })?;
-    atomic_write(&meta_path, &json)?;
+    write_atomic(&meta_path, &json)?;
     Ok(report)
 }
