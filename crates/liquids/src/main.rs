@@ -5,7 +5,7 @@ use clap::{Parser, Subcommand};
 mod cmd;
 mod progress;
 
-/// Teach machines to see liquids: simulate pouring, validate the solver.
+/// Teach machines to see liquids: simulate pouring, render it, validate the solver.
 #[derive(Parser)]
 #[command(name = "liquids", version, about)]
 struct Cli {
@@ -20,6 +20,8 @@ struct Cli {
 enum Command {
     /// Simulate one pouring scene, or all 81 with --all.
     Simulate(cmd::simulate::Args),
+    /// Render a simulation as RGB, label and depth images.
+    Render(cmd::render::Args),
     /// Validate the liquid solver against experiments.
     Validate(cmd::validate::Args),
 }
@@ -28,6 +30,7 @@ fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(a) => cmd::simulate::run(a, cli.quiet),
+        Command::Render(a) => cmd::render::run(a, cli.quiet),
         Command::Validate(a) => cmd::validate::run(a, cli.quiet),
     };
     if let Err(e) = result {

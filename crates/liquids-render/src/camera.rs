@@ -1,0 +1,363 @@
+//! The pinhole camera and the rig of 48 named viewpoints (8 azimuths x 2 elevations x
+//! 3 distances) aimed at the pour.
+
+use std::fmt;
+use std::str::FromStr;
+
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+
+use crate::ray::Ray;
+use crate::{Error, Result};
+
+/// Compass direction the camera looks from, seen from above: `n` is `+y`, `e` is `+x` (the
+/// source's side).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+#[allow(missing_docs)]
+pub enum Azimuth {
+    N,
+    Ne,
+    E,
+    Se,
+    S,
+    Sw,
+    W,
+    Nw,
+}
+
+impl Azimuth {
+    /// All eight, clockwise from north.
+    pub const ALL: [Azimuth; 8] = [
+        Azimuth::N,
+        Azimuth::Ne,
+        Azimuth::E,
+        Azimuth::Se,
+        Azimuth::S,
+        Azimuth::Sw,
+        Azimuth::W,
+        Azimuth::Nw,
+    ];
+
+    /// Unit horizontal vector from the focus towards the camera.
+    pub fn direction(self) -> Vec3 {
+        let k = Azimuth::ALL.iter().position(|&a| a == self).unwrap_or(0) as f32;
+        // Clockwise from north (+y) towards east (+x).
+        let a = k * std::f32::consts::FRAC_PI_4;
+        Vec3::new(a.sin(), a.cos(), 0.0)
+    }
+}
+
+liquids_scene::cli_names!(Azimuth, "azimuth", {
+    N => "n", Ne => "ne", E => "e", Se => "se", S => "s", Sw => "sw", W => "w", Nw => "nw",
+});
+
+/// Camera elevation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Elevation {
+    /// At the height of the pour's focus, looking horizontally (level with the table).
+    Level,
+    /// Looking down at 45 degrees.
+    Down,
+}
+
+impl Elevation {
+    /// Both.
+    pub const ALL: [Elevation; 2] = [Elevation::Level, Elevation::Down];
+
+    /// Angle below the horizontal (degrees).
+    pub fn degrees(self) -> f32 {
+        match self {
+            Elevation::Level => 0.0,
+            Elevation::Down => 45.0,
+        }
+    }
+}
+
+liquids_scene::cli_names!(Elevation, "elevation", { Level => "level", Down => "down" });
+
+/// Camera distance from the focus.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Distance {
+    /// 8 units of the original.
+    Near,
+    /// 10 units of the original.
+    Mid,
+    /// 12 units of the original.
+    Far,
+}
+
+/// Metres per scene unit of the original generator (its cup was about 1.7 units tall, ours
+/// about 8 cm): the distances 8, 10, 12 become 0.40, 0.50, 0.60 m.
+pub const METRES_PER_UNIT: f32 = 0.05;
+
+impl Distance {
+    /// All three.
+    pub const ALL: [Distance; 3] = [Distance::Near, Distance::Mid, Distance::Far];
+
+    /// Distance from the focus (m).
+    pub fn metres(self) -> f32 {
+        METRES_PER_UNIT
+            * match self {
+                Distance::Near => 8.0,
+                Distance::Mid => 10.0,
+                Distance::Far => 12.0,
+            }
+    }
+}
+
+liquids_scene::cli_names!(Distance, "distance", { Near => "near", Mid => "mid", Far => "far" });
+
+/// One of the 48 viewpoints, named `AZIMUTH-ELEVATION-DISTANCE` (`s-level-mid`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct View {
+    /// Where the camera stands, seen from above.
+    pub azimuth: Azimuth,
+    /// How high.
+    pub elevation: Elevation,
+    /// How far.
+    pub distance: Distance,
+}
+
+/// Vertical field of view of every view (degrees).
+pub const VFOV_DEG: f32 = 40.0;
+
+impl View {
+    /// All 48, azimuth-major.
+    pub fn all() -> Vec<View> {
+        let mut v = Vec::with_capacity(48);
+        for azimuth in Azimuth::ALL {
+            for elevation in Elevation::ALL {
+                for distance in Distance::ALL {
+                    v.push(View {
+                        azimuth,
+                        elevation,
+                        distance,
+                    });
+                }
+            }
+        }
+        v
+    }
+
+    /// The camera of this view aimed at `focus`, for an image `width x height`.
+    pub fn camera(&self, focus: Vec3, width: u32, height: u32) -> Camera {
+        let el = self.elevation.degrees().to_radians();
+        let back = self.azimuth.direction() * el.cos() + Vec3::Z * el.sin();
+        Camera::look_at(
+            focus + back * self.distance.metres(),
+            focus,
+            VFOV_DEG,
+            width,
+            height,
+        )
+    }
+}
+
+impl fmt::Display for View {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}-{}-{}", self.azimuth, self.elevation, self.distance)
+    }
+}
+
+impl FromStr for View {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<View> {
+        let bad = || Error::UnknownName {
+            what: "view",
+            given: s.to_string(),
+            valid: "AZIMUTH-ELEVATION-DISTANCE with AZIMUTH n|ne|e|se|s|sw|w|nw, \
+                    ELEVATION level|down, DISTANCE near|mid|far (e.g. s-level-mid)"
+                .to_string(),
+        };
+        let parts: Vec<&str> = s.split('-').collect();
+        let [a, e, d] = parts[..] else {
+            return Err(bad());
+        };
+        Ok(View {
+            azimuth: a.parse().map_err(|_| bad())?,
+            elevation: e.parse().map_err(|_| bad())?,
+            distance: d.parse().map_err(|_| bad())?,
+        })
+    }
+}
+
+impl Serialize for View {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for View {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<View, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+/// A pinhole camera.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Camera {
+    /// Eye position (m).
+    pub eye: Vec3,
+    /// Unit viewing direction.
+    pub forward: Vec3,
+    /// Unit image-right direction.
+    pub right: Vec3,
+    /// Unit image-up direction.
+    pub up: Vec3,
+    /// Vertical field of view (degrees).
+    pub vfov_deg: f32,
+    /// Image width (pixels).
+    pub width: u32,
+    /// Image height (pixels).
+    pub height: u32,
+}
+
+impl Camera {
+    /// A camera at `eye` looking at `target`, world `z` up (or `y` when looking straight down).
+    pub fn look_at(eye: Vec3, target: Vec3, vfov_deg: f32, width: u32, height: u32) -> Camera {
+        let forward = (target - eye).normalize();
+        let world_up = if forward.cross(Vec3::Z).length() < 1e-6 {
+            Vec3::Y
+        } else {
+            Vec3::Z
+        };
+        let right = forward.cross(world_up).normalize();
+        let up = right.cross(forward);
+        Camera {
+            eye,
+            forward,
+            right,
+            up,
+            vfov_deg,
+            width,
+            height,
+        }
+    }
+
+    /// Half the image height at unit distance.
+    pub fn tan_half(&self) -> f32 {
+        (0.5 * self.vfov_deg.to_radians()).tan()
+    }
+
+    /// The ray through image point `(x, y)` in pixels, `(0, 0)` the top-left corner of the
+    /// top-left pixel (its centre is `(0.5, 0.5)`).
+    pub fn ray(&self, x: f32, y: f32) -> Ray {
+        let th = self.tan_half();
+        let aspect = self.width as f32 / self.height as f32;
+        let sx = (2.0 * x / self.width as f32 - 1.0) * th * aspect;
+        let sy = (1.0 - 2.0 * y / self.height as f32) * th;
+        Ray::new(self.eye, self.forward + sx * self.right + sy * self.up)
+    }
+
+    /// The image point `(x, y)` of world point `p` and its depth along `forward`; `None`
+    /// behind the camera.
+    pub fn project(&self, p: Vec3) -> Option<(f32, f32, f32)> {
+        let q = p - self.eye;
+        let z = q.dot(self.forward);
+        if z <= 0.0 {
+            return None;
+        }
+        let th = self.tan_half();
+        let aspect = self.width as f32 / self.height as f32;
+        let sx = q.dot(self.right) / z / (th * aspect);
+        let sy = q.dot(self.up) / z / th;
+        Some((
+            0.5 * (sx + 1.0) * self.width as f32,
+            0.5 * (1.0 - sy) * self.height as f32,
+            z,
+        ))
+    }
+}
+
+/// The fixed sub-pixel sample positions of `spp` samples, in `[0, 1)^2`: an `n x n` stratified
+/// grid of cell centres when `spp = n * n`, the pixel centre for 1, else `spp` rows of a
+/// rank-1 lattice (one sample per row and per column stratum).
+pub fn sample_pattern(spp: u32) -> Vec<(f32, f32)> {
+    let spp = spp.max(1);
+    let n = (spp as f64).sqrt().round() as u32;
+    if n * n == spp {
+        let mut v = Vec::with_capacity(spp as usize);
+        for j in 0..n {
+            for i in 0..n {
+                v.push(((i as f32 + 0.5) / n as f32, (j as f32 + 0.5) / n as f32));
+            }
+        }
+        return v;
+    }
+    // Golden-ratio lattice: x stratified, y spread by the golden ratio.
+    let g = 0.618_034f64;
+    (0..spp)
+        .map(|k| {
+            (
+                ((k as f64 + 0.5) / spp as f64) as f32,
+                ((0.5 + k as f64 * g).fract()) as f32,
+            )
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn there_are_48_distinct_views_and_names_round_trip() {
+        let all = View::all();
+        assert_eq!(all.len(), 48);
+        for v in &all {
+            let back: View = v.to_string().parse().unwrap();
+            assert_eq!(&back, v);
+        }
+        let mut names: Vec<String> = all.iter().map(|v| v.to_string()).collect();
+        names.sort();
+        names.dedup();
+        assert_eq!(names.len(), 48);
+        let err = "s-up-mid".parse::<View>().unwrap_err().to_string();
+        assert!(err.contains("s-up-mid") && err.contains("level"), "{err}");
+    }
+
+    #[test]
+    fn every_view_looks_at_the_focus_from_its_distance() {
+        let focus = Vec3::new(0.05, 0.0, 0.12);
+        for v in View::all() {
+            let c = v.camera(focus, 400, 300);
+            assert!(((c.eye - focus).length() - v.distance.metres()).abs() < 1e-5);
+            let (x, y, _) = c.project(focus).unwrap();
+            assert!((x - 200.0).abs() < 1e-3 && (y - 150.0).abs() < 1e-3, "{v}: {x} {y}");
+        }
+        let s = View {
+            azimuth: Azimuth::S,
+            elevation: Elevation::Down,
+            distance: Distance::Mid,
+        }
+        .camera(focus, 400, 300);
+        assert!(s.eye.y < focus.y && s.eye.z > focus.z);
+        assert!((s.forward.z + 45f32.to_radians().sin()).abs() < 1e-5);
+    }
+
+    #[test]
+    fn rays_and_projection_are_inverse() {
+        let c = Camera::look_at(Vec3::new(0.3, -0.5, 0.2), Vec3::ZERO, 40.0, 400, 300);
+        for (x, y) in [(0.5, 0.5), (200.0, 150.0), (399.5, 10.25)] {
+            let r = c.ray(x, y);
+            let (px, py, _) = c.project(r.at(0.7)).unwrap();
+            assert!((px - x).abs() < 1e-3 && (py - y).abs() < 1e-3);
+        }
+    }
+
+    #[test]
+    fn sample_patterns_are_stratified() {
+        assert_eq!(sample_pattern(1), vec![(0.5, 0.5)]);
+        let p = sample_pattern(4);
+        assert_eq!(p, vec![(0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75)]);
+        let p = sample_pattern(8);
+        assert_eq!(p.len(), 8);
+        let mut xs: Vec<usize> = p.iter().map(|s| (s.0 * 8.0) as usize).collect();
+        xs.sort();
+        assert_eq!(xs, (0..8).collect::<Vec<_>>());
+    }
+}

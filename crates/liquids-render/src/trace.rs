@@ -1,0 +1,467 @@
+//! The ray tracer: opaque textured containers and table with diffuse and glossy shading and
+//! shadows, a clear dielectric liquid (exact Fresnel, Snell refraction, total internal
+//! reflection, several bounces), a background plane showing a video frame, and an
+//! environment panorama; plus the label and depth images from the pixel-centre rays.
+//!
+//! Everything is a pure function of the scene and the pixel, so images do not depend on the
+//! number of threads.
+
+use std::sync::Arc;
+
+use glam::Vec3;
+use liquids_scene::Pose;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::background::{Environment, Image};
+use crate::bvh::{ray_meets_box, safe_recip, Bvh, Hit};
+use crate::camera::Camera;
+use crate::optics::{fresnel, reflect, refract};
+use crate::ray::Ray;
+use crate::texture::Texture;
+
+/// The labelled objects of a scene.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Object {
+    /// The source container (label R; alpha 85 where visible).
+    Cup,
+    /// The target container (label G; alpha 170 where visible).
+    Bowl,
+    /// The liquid (label B; alpha 255 where visible).
+    Liquid,
+    /// The table (background in the labels: alpha 0).
+    Table,
+}
+
+/// Alpha value of the label image where each object is the visible one.
+pub fn alpha_of(object: Option<Object>) -> u8 {
+    match object {
+        Some(Object::Cup) => 85,
+        Some(Object::Bowl) => 170,
+        Some(Object::Liquid) => 255,
+        Some(Object::Table) | None => 0,
+    }
+}
+
+/// A mesh placed in the world.
+#[derive(Clone, Debug)]
+pub struct Instance {
+    /// Which object it is.
+    pub object: Object,
+    /// Its triangles, in its own frame.
+    pub bvh: Arc<Bvh>,
+    /// Its own frame to world.
+    pub pose: Pose,
+    /// Its surface, for opaque objects.
+    pub texture: Option<Texture>,
+    identity: bool,
+    /// World-space bounding box.
+    min: Vec3,
+    max: Vec3,
+}
+
+impl Instance {
+    /// Places `bvh` with `pose`.
+    pub fn new(object: Object, bvh: Arc<Bvh>, pose: Pose, texture: Option<Texture>) -> Instance {
+        let identity = pose == Pose::IDENTITY;
+        let (lo, hi) = bvh.bounds();
+        let (mut min, mut max) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+        if lo.x <= hi.x {
+            for k in 0..8 {
+                let c = Vec3::new(
+                    if k & 1 == 0 { lo.x } else { hi.x },
+                    if k & 2 == 0 { lo.y } else { hi.y },
+                    if k & 4 == 0 { lo.z } else { hi.z },
+                );
+                let w = pose.apply(c);
+                min = min.min(w);
+                max = max.max(w);
+            }
+        }
+        // Pad for rounding in the transform.
+        let pad = Vec3::splat(1e-5);
+        Instance {
+            object,
+            bvh,
+            pose,
+            texture,
+            identity,
+            min: min - pad,
+            max: max + pad,
+        }
+    }
+
+    fn local(&self, ray: &Ray) -> Ray {
+        if self.identity {
+            return *ray;
+        }
+        let inv = self.pose.rotation.conjugate();
+        Ray {
+            origin: inv * (ray.origin - self.pose.translation),
+            dir: inv * ray.dir,
+            t_min: ray.t_min,
+        }
+    }
+
+    fn may_hit(&self, ray: &Ray, t_max: f32) -> bool {
+        ray_meets_box(ray.origin, safe_recip(ray.dir), self.min, self.max, ray.t_min, t_max)
+    }
+
+    /// Nearest hit (distance in world units: poses are rigid).
+    pub fn closest(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
+        if !self.may_hit(ray, t_max) {
+            return None;
+        }
+        self.bvh.closest(&self.local(ray), t_max)
+    }
+
+    fn occluded(&self, ray: &Ray, t_max: f32) -> bool {
+        self.may_hit(ray, t_max) && self.bvh.occluded(&self.local(ray), t_max)
+    }
+
+    /// Whether it can shadow the scene: the liquid is transparent, and the table lies below
+    /// everything it could shadow.
+    fn casts_shadows(&self) -> bool {
+        matches!(self.object, Object::Cup | Object::Bowl)
+    }
+}
+
+/// A point light.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PointLight {
+    /// Position (m).
+    pub position: Vec3,
+    /// Radiant intensity (display units x m^2: the irradiance at 1 m).
+    pub intensity: Vec3,
+}
+
+/// The default lights: a key light above the camera's left, a weaker fill from the back.
+pub fn default_lights() -> Vec<PointLight> {
+    vec![
+        PointLight {
+            position: Vec3::new(0.6, -0.9, 1.4),
+            intensity: Vec3::splat(3.0),
+        },
+        PointLight {
+            position: Vec3::new(-1.0, 0.8, 1.0),
+            intensity: Vec3::splat(0.8),
+        },
+    ]
+}
+
+/// The background plane: a rectangle facing the camera showing one video frame, unlit.
+#[derive(Clone, Debug)]
+pub struct BackgroundPlane {
+    /// Centre (m).
+    pub centre: Vec3,
+    /// Unit normal, towards the camera.
+    pub normal: Vec3,
+    /// Unit image-right direction in the plane.
+    pub right: Vec3,
+    /// Unit image-up direction in the plane.
+    pub up: Vec3,
+    /// Half width and half height (m).
+    pub half: (f32, f32),
+    /// The frame shown.
+    pub image: Image,
+}
+
+impl BackgroundPlane {
+    /// A plane `behind` metres beyond `focus` along the camera's axis, just filling its view.
+    pub fn behind(camera: &Camera, focus: Vec3, behind: f32, image: Image) -> BackgroundPlane {
+        let dist = (focus - camera.eye).dot(camera.forward) + behind;
+        let half_h = dist * camera.tan_half() * 1.02;
+        let half_w = half_h * camera.width as f32 / camera.height as f32;
+        BackgroundPlane {
+            centre: camera.eye + camera.forward * dist,
+            normal: -camera.forward,
+            right: camera.right,
+            up: camera.up,
+            half: (half_w, half_h),
+            image,
+        }
+    }
+
+    /// `(t, colour)` where the ray meets the plane's front side.
+    fn hit(&self, ray: &Ray, t_max: f32) -> Option<(f32, Vec3)> {
+        let den = ray.dir.dot(self.normal);
+        if den >= 0.0 {
+            return None;
+        }
+        let t = (self.centre - ray.origin).dot(self.normal) / den;
+        if !(t > ray.t_min && t < t_max) {
+            return None;
+        }
+        let q = ray.at(t) - self.centre;
+        let (x, y) = (q.dot(self.right) / self.half.0, q.dot(self.up) / self.half.1);
+        if x.abs() > 1.0 || y.abs() > 1.0 {
+            return None;
+        }
+        Some((t, self.image.sample(0.5 * (x + 1.0), 0.5 * (1.0 - y), false)))
+    }
+}
+
+/// The liquid's optical render variables.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LiquidOptics {
+    /// Index of refraction.
+    pub ior: f32,
+    /// Reflection seen from outside, relative to [`REFLECTIVITY_NORMAL`]: the reflected
+    /// share of light arriving from the air is `min(1, F * reflectivity / 0.2)` with `F` the
+    /// exact Fresnel reflectance, so `normal` (0.2) is physical and `none` (0) shows no
+    /// reflection. Inside the liquid the physical Fresnel share always applies.
+    pub reflectivity: f32,
+}
+
+/// The generator's `normal` reflectivity, which this renderer makes physical.
+pub const REFLECTIVITY_NORMAL: f32 = 0.2;
+
+/// Branches whose weight falls below this are not traced (half an 8-bit step).
+const MIN_WEIGHT: f32 = 1.0 / 512.0;
+/// Offset of secondary ray origins off a surface (m).
+const EPS: f32 = 2e-5;
+
+/// Everything a frame is rendered from.
+#[derive(Clone, Debug)]
+pub struct World {
+    /// Meshes; at most one per [`Object`].
+    pub instances: Vec<Instance>,
+    /// The background plane, if any.
+    pub plane: Option<BackgroundPlane>,
+    /// The panorama.
+    pub env: Arc<Environment>,
+    /// Lights.
+    pub lights: Vec<PointLight>,
+    /// Liquid optics.
+    pub optics: LiquidOptics,
+    /// Largest number of liquid interfaces a path crosses or reflects from.
+    pub max_depth: u32,
+    /// Strength of the ambient light from the panorama.
+    pub ambient: f32,
+}
+
+struct SurfaceHit<'a> {
+    t: f32,
+    inst: &'a Instance,
+    hit: Hit,
+}
+
+impl World {
+    fn nearest(&self, ray: &Ray, with_liquid: bool) -> Option<SurfaceHit<'_>> {
+        let mut best: Option<SurfaceHit> = None;
+        for inst in &self.instances {
+            if !with_liquid && inst.object == Object::Liquid {
+                continue;
+            }
+            let t_max = best.as_ref().map_or(f32::INFINITY, |b| b.t);
+            if let Some(hit) = inst.closest(ray, t_max) {
+                best = Some(SurfaceHit { t: hit.t, inst, hit });
+            }
+        }
+        best
+    }
+
+    /// The colour seen along `ray`.
+    pub fn radiance(&self, ray: &Ray) -> Vec3 {
+        self.trace(ray, 0, 1.0)
+    }
+
+    fn background(&self, ray: &Ray, t_max: f32) -> Option<Vec3> {
+        self.plane.as_ref().and_then(|p| p.hit(ray, t_max)).map(|h| h.1)
+    }
+
+    fn trace(&self, ray: &Ray, depth: u32, weight: f32) -> Vec3 {
+        let with_liquid = depth < self.max_depth;
+        let Some(sh) = self.nearest(ray, with_liquid) else {
+            return self
+                .background(ray, f32::INFINITY)
+                .unwrap_or_else(|| self.env.lookup(ray.dir));
+        };
+        if let Some(c) = self.background(ray, sh.t) {
+            return c;
+        }
+        let inst = sh.inst;
+        let p = ray.at(sh.t);
+        let ns = inst.pose.apply_vector(inst.bvh.shading_normal(&sh.hit));
+        let ng = inst.pose.apply_vector(inst.bvh.geometric_normal(&sh.hit));
+        match inst.texture {
+            Some(tex) => self.shade_opaque(ray, p, ns, ng, inst, &tex),
+            None => self.shade_liquid(ray, p, ns, ng, depth, weight),
+        }
+    }
+
+    fn visible(&self, p: Vec3, light: Vec3) -> bool {
+        let to = light - p;
+        let dist = to.length();
+        let ray = Ray {
+            origin: p,
+            dir: to / dist,
+            t_min: 0.0,
+        };
+        !self
+            .instances
+            .iter()
+            .filter(|i| i.casts_shadows())
+            .any(|i| i.occluded(&ray, dist))
+    }
+
+    fn shade_opaque(&self, ray: &Ray, p: Vec3, ns: Vec3, ng: Vec3, inst: &Instance, tex: &Texture) -> Vec3 {
+        // Face the viewer.
+        let (n, ng) = if ng.dot(ray.dir) > 0.0 { (-ns, -ng) } else { (ns, ng) };
+        let n = if n.dot(ray.dir) > 0.0 { ng } else { n };
+        let s = tex.at(inst.pose.inverse_apply(p));
+        let v = -ray.dir;
+        let origin = p + ng * EPS;
+        let sky = 0.5 + 0.5 * n.z;
+        let mut diffuse = self.env.ambient * self.ambient * (0.4 + 0.6 * sky);
+        let mut spec = Vec3::ZERO;
+        for l in &self.lights {
+            let to = l.position - origin;
+            let d2 = to.length_squared();
+            let ldir = to / d2.sqrt();
+            let cos = n.dot(ldir);
+            if cos <= 0.0 || ng.dot(ldir) <= 0.0 || !self.visible(origin, l.position) {
+                continue;
+            }
+            let e = l.intensity / d2;
+            diffuse += e * cos;
+            let h = (ldir + v).normalize();
+            spec += e * s.specular * n.dot(h).max(0.0).powf(s.shininess);
+        }
+        // A faint glaze reflection of the room (Schlick, 4 % at normal incidence).
+        let cos_v = n.dot(v).clamp(0.0, 1.0);
+        let glaze = s.specular * (0.04 + 0.96 * (1.0 - cos_v).powi(5));
+        s.albedo * diffuse * (1.0 - glaze) + spec + glaze * self.env.lookup(reflect(ray.dir, n))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn shade_liquid(&self, ray: &Ray, p: Vec3, ns: Vec3, ng: Vec3, depth: u32, weight: f32) -> Vec3 {
+        let entering = ng.dot(ray.dir) < 0.0;
+        let (ng, ns) = if entering { (ng, ns) } else { (-ng, -ns) };
+        // The shading normal must face the incoming ray too.
+        let n = if ns.dot(ray.dir) < 0.0 { ns } else { ng };
+        let (n_i, n_t) = if entering { (1.0, self.optics.ior) } else { (self.optics.ior, 1.0) };
+        let cos_i = -ray.dir.dot(n);
+        let f = fresnel(cos_i, n_i, n_t);
+        let refracted = refract(ray.dir, n, n_i / n_t);
+        let w_reflect = match refracted {
+            None => 1.0,
+            Some(_) if entering => (f * self.optics.reflectivity / REFLECTIVITY_NORMAL).min(1.0),
+            Some(_) => f,
+        };
+        let mut c = Vec3::ZERO;
+        if let Some(t) = refracted {
+            let w = weight * (1.0 - w_reflect);
+            if w >= MIN_WEIGHT {
+                let r = Ray {
+                    origin: p - ng * EPS,
+                    dir: t,
+                    t_min: 0.0,
+                };
+                c += (1.0 - w_reflect) * self.trace(&r, depth + 1, w);
+            }
+        }
+        let w = weight * w_reflect;
+        if w >= MIN_WEIGHT {
+            let r = Ray {
+                origin: p + ng * EPS,
+                dir: reflect(ray.dir, n),
+                t_min: 0.0,
+            };
+            c += w_reflect * self.trace(&r, depth + 1, w);
+        }
+        if entering {
+            // Specular highlights of the lights on the surface (Blinn-Phong, Fresnel-weighted).
+            const SHININESS: f32 = 600.0;
+            for l in &self.lights {
+                let to = l.position - p;
+                let d2 = to.length_squared();
+                let ldir = to / d2.sqrt();
+                let h = (ldir - ray.dir).normalize();
+                let lobe = n.dot(h).max(0.0).powf(SHININESS) * (SHININESS + 8.0) / (8.0 * std::f32::consts::PI);
+                if lobe * f > 1e-3 && self.visible(p + ng * EPS, l.position) {
+                    c += l.intensity / d2 * lobe * fresnel(h.dot(ldir), 1.0, self.optics.ior);
+                }
+            }
+        }
+        c
+    }
+
+    /// The first surface along `ray` of each labelled object alone, as distances:
+    /// `[cup, bowl, liquid, table]` (`INFINITY` where missed).
+    pub fn object_distances(&self, ray: &Ray) -> [f32; 4] {
+        let mut d = [f32::INFINITY; 4];
+        for inst in &self.instances {
+            let k = inst.object as usize;
+            if let Some(h) = inst.closest(ray, d[k]) {
+                d[k] = h.t;
+            }
+        }
+        d
+    }
+}
+
+/// One rendered frame: RGB, labels (RGBA) and depth, row-major from the top-left.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameImages {
+    /// Width (pixels).
+    pub width: u32,
+    /// Height (pixels).
+    pub height: u32,
+    /// Colour, 8-bit.
+    pub rgb: Vec<[u8; 3]>,
+    /// Labels: R cup, G bowl, B liquid (255 where the object alone covers the pixel centre);
+    /// A the visible object (0, 85, 170, 255).
+    pub labels: Vec<[u8; 4]>,
+    /// Depth of the visible object's surface along the camera axis (mm, 0 where none).
+    pub depth: Vec<u16>,
+}
+
+/// Renders the colour image with the sub-pixel `samples` (box filter).
+pub fn render_rgb(world: &World, camera: &Camera, samples: &[(f32, f32)]) -> Vec<[u8; 3]> {
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    let mut out = vec![[0u8; 3]; w * h];
+    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, px) in row.iter_mut().enumerate() {
+            let mut c = Vec3::ZERO;
+            for &(sx, sy) in samples {
+                let r = camera.ray(x as f32 + sx, y as f32 + sy);
+                c += world.radiance(&r);
+            }
+            let c = (c / samples.len() as f32).clamp(Vec3::ZERO, Vec3::ONE) * 255.0;
+            *px = [c.x.round() as u8, c.y.round() as u8, c.z.round() as u8];
+        }
+    });
+    out
+}
+
+/// Renders the label and depth images from the pixel-centre rays.
+pub fn render_labels(world: &World, camera: &Camera) -> (Vec<[u8; 4]>, Vec<u16>) {
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    let mut labels = vec![[0u8; 4]; w * h];
+    let mut depth = vec![0u16; w * h];
+    labels
+        .par_chunks_mut(w)
+        .zip(depth.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(y, (lrow, drow))| {
+            for x in 0..w {
+                let r = camera.ray(x as f32 + 0.5, y as f32 + 0.5);
+                let d = world.object_distances(&r);
+                let objects = [Object::Cup, Object::Bowl, Object::Liquid, Object::Table];
+                let mut nearest: Option<(f32, Object)> = None;
+                for (k, &o) in objects.iter().enumerate() {
+                    if d[k].is_finite() && nearest.is_none_or(|n| d[k] < n.0) {
+                        nearest = Some((d[k], o));
+                    }
+                }
+                let on = |k: usize| if d[k].is_finite() { 255 } else { 0 };
+                lrow[x] = [on(0), on(1), on(2), alpha_of(nearest.map(|n| n.1))];
+                drow[x] = nearest.map_or(0, |(t, _)| {
+                    (t * r.dir.dot(camera.forward) * 1000.0).round().clamp(1.0, 65535.0) as u16
+                });
+            }
+        });
+    (labels, depth)
+}

@@ -1,0 +1,135 @@
+//! `liquids render`: one simulation as one sequence of RGB, label and depth images.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use liquids_render::sequence::{parse_frames, parse_reflectivity, parse_size};
+use liquids_render::texture::{self, Role};
+use liquids_render::{render_sequence, RenderConfig, Source, View};
+
+use crate::progress::bar;
+
+#[derive(Parser)]
+pub struct Args {
+    /// The simulation directory (from `liquids simulate`).
+    #[arg(long)]
+    sim: PathBuf,
+    /// Camera view AZIMUTH-ELEVATION-DISTANCE: azimuth n|ne|e|se|s|sw|w|nw, elevation
+    /// level|down, distance near|mid|far.
+    #[arg(long, default_value = "s-level-mid")]
+    view: String,
+    /// Background video on the plane behind the objects: 0..7 (built in), a folder of
+    /// images, or a video file (decoded by ffmpeg).
+    #[arg(long, default_value = "0")]
+    background: String,
+    /// Environment panorama: 0..7 (built in) or an equirectangular image file.
+    #[arg(long, default_value = "0")]
+    env: String,
+    /// Source-container texture: 0..6 or its name.
+    #[arg(long, default_value = "0")]
+    cup_texture: String,
+    /// Target-container texture: 0..6 or its name.
+    #[arg(long, default_value = "0")]
+    bowl_texture: String,
+    /// Liquid index of refraction (the paper's 1.1, 1.2, 1.33).
+    #[arg(long, default_value_t = 1.33)]
+    ior: f32,
+    /// Liquid reflectivity: normal (0.2, physical Fresnel), none (0.0), or a number in [0, 1].
+    #[arg(long, default_value = "normal")]
+    reflectivity: String,
+    /// Render without the liquid (a negative sequence).
+    #[arg(long)]
+    no_liquid: bool,
+    /// Image size WIDTHxHEIGHT.
+    #[arg(long, default_value = "400x300")]
+    size: String,
+    /// Frames A..B (A to B-1), A.. or K; all by default.
+    #[arg(long)]
+    frames: Option<String>,
+    /// Samples per pixel of the colour image.
+    #[arg(long, default_value_t = 4)]
+    spp: u32,
+    /// Largest number of liquid interfaces a path meets.
+    #[arg(long, default_value_t = 8)]
+    max_depth: u32,
+    /// The sequence directory to write.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+fn config(a: &Args) -> Result<RenderConfig> {
+    let (width, height) = parse_size(&a.size).context("--size")?;
+    let frames = match &a.frames {
+        None => None,
+        Some(s) => {
+            let (first, end) = parse_frames(s).context("--frames")?;
+            // An open end is resolved against the simulation below.
+            Some([first, end.unwrap_or(usize::MAX)])
+        }
+    };
+    let cfg = RenderConfig {
+        view: a.view.parse::<View>().context("--view")?,
+        background: Source::parse("background", &a.background).context("--background")?,
+        env: Source::parse("environment panorama", &a.env).context("--env")?,
+        cup_texture: texture::find(Role::Cup, &a.cup_texture).context("--cup-texture")?.0,
+        bowl_texture: texture::find(Role::Bowl, &a.bowl_texture).context("--bowl-texture")?.0,
+        ior: a.ior,
+        reflectivity: parse_reflectivity(&a.reflectivity).context("--reflectivity")?,
+        liquid: !a.no_liquid,
+        width,
+        height,
+        frames,
+        spp: a.spp,
+        max_depth: a.max_depth,
+        ..RenderConfig::default()
+    };
+    Ok(cfg)
+}
+
+pub fn run(a: Args, quiet: bool) -> Result<()> {
+    let mut cfg = config(&a)?;
+    if let Some([first, usize::MAX]) = cfg.frames {
+        let n = liquids_sim::FramesReader::open(&a.sim.join("particles.lqp"))
+            .with_context(|| format!("reading simulation {}", a.sim.display()))?
+            .len();
+        cfg.frames = Some([first, n]);
+    }
+    cfg.validate().context("invalid render settings")?;
+    let pb = bar(0, "frames", quiet);
+    pb.set_prefix("render");
+    let report = render_sequence(&a.sim, &a.out, &cfg, &mut |done, total| {
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+    })
+    .with_context(|| format!("rendering {} into {}", a.sim.display(), a.out.display()))?;
+    pb.finish_and_clear();
+    if report.skipped {
+        println!("{} is complete with these settings, skipping", a.out.display());
+        return Ok(());
+    }
+    let t = &report.timing;
+    let per = |s: f64| 1e3 * s / t.frames.max(1) as f64;
+    println!(
+        "{}: {} frames {}x{} at {} spp in {:.1} s ({:.0} ms/frame: mesh {:.0}, bvh {:.0}, trace {:.0}, labels {:.0}, png {:.0}, input {:.0}; {:.0} liquid triangles/frame, {} threads)",
+        a.out.display(),
+        t.frames,
+        cfg.width,
+        cfg.height,
+        cfg.spp,
+        t.total_s,
+        per(t.total_s),
+        per(t.mesh_s),
+        per(t.bvh_s),
+        per(t.trace_s),
+        per(t.labels_s),
+        per(t.png_s),
+        per(t.input_s),
+        t.liquid_triangles,
+        t.threads
+    );
+    if let Some(why) = report.preview_missing {
+        eprintln!("note: no preview.mp4: {why}");
+    }
+    Ok(())
+}
