@@ -143,3 +143,54 @@ fn same_bytes_with_one_or_two_threads_and_rerun_skips() {
         .collect();
     assert!(names.iter().all(|n| !n.contains("partial")), "{names:?}");
 }
+
+#[test]
+fn render_writes_a_sequence_and_names_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let sim = dir.path().join("sim");
+    let o = coarse(&sim, &[], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let seq = dir.path().join("seq");
+    let render = |extra: &[&str], out: &Path| {
+        let mut args = vec!["render", "--sim", sim.to_str().unwrap(), "--spp", "1"];
+        if !extra.contains(&"--size") {
+            args.extend_from_slice(&["--size", "48x36"]);
+        }
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", out.to_str().unwrap()]);
+        liquids(&args, None)
+    };
+    let o = render(
+        &["--view", "ne-down-far", "--background", "5", "--env", "7", "--cup-texture", "wood",
+          "--bowl-texture", "6", "--ior", "1.2", "--reflectivity", "none", "--frames", "3..5"],
+        &seq,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(seq.join("rgb/000003.png").exists() && seq.join("labels/000004.png").exists());
+    assert!(!seq.join("rgb/000005.png").exists());
+    let meta = std::fs::read_to_string(seq.join("meta.json")).unwrap();
+    assert!(meta.contains("\"ne-down-far\"") && meta.contains("\"wood\"") && meta.contains("terracotta"));
+    // Bad input: one clear error naming the value or file; nothing finished left behind.
+    let cases: &[(&[&str], &str)] = &[
+        (&["--view", "s-sideways-mid"], "s-sideways-mid"),
+        (&["--size", "0x300"], "width"),
+        (&["--size", "9000x300"], "8192"),
+        (&["--cup-texture", "paisley"], "paisley"),
+        (&["--background", "/no/such/video.mp4"], "/no/such/video.mp4"),
+        (&["--env", "12"], "'12'"),
+        (&["--reflectivity", "shiny"], "shiny"),
+        (&["--frames", "40..50"], "frames"),
+    ];
+    for (k, (extra, needle)) in cases.iter().enumerate() {
+        let out = dir.path().join(format!("bad{k}"));
+        let o = render(extra, &out);
+        let e = stderr(&o);
+        assert!(!o.status.success() && e.contains(needle), "{extra:?}: {e}");
+        assert!(!out.join("meta.json").exists());
+    }
+    let o = render(&[], &dir.path().join("nosim-out"));
+    assert!(o.status.success());
+    let missing = dir.path().join("missing-sim");
+    let o = liquids(&["render", "--sim", missing.to_str().unwrap(), "--out", dir.path().join("m").to_str().unwrap()], None);
+    assert!(!o.status.success() && stderr(&o).contains("missing-sim"), "{}", stderr(&o));
+}

@@ -1,0 +1,438 @@
+//! Integration tests of the renderer: optics against closed-form answers, labels against
+//! analytic projections, and a whole sequence from a short coarse simulation.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use glam::{Quat, Vec3};
+use liquids_render::background::{Environment, Image};
+use liquids_render::camera::{sample_pattern, Camera};
+use liquids_render::sequence::{render_sequence, RenderConfig};
+use liquids_render::texture::{BOWL_TEXTURES, CUP_TEXTURES};
+use liquids_render::trace::{render_labels, render_rgb, BackgroundPlane, Instance, LiquidOptics, Object, World};
+use liquids_render::{Bvh, Error, SurfaceConfig};
+use liquids_scene::{Container, ContainerKind, Pose, SceneConfig, TriMesh, Trajectory};
+use liquids_sim::{simulate, Preset, SimConfig};
+
+fn bvh(m: &TriMesh) -> Arc<Bvh> {
+    Arc::new(Bvh::build(&m.positions, &m.normals, &m.triangles))
+}
+
+/// A flat-colour environment.
+fn plain_env(c: Vec3) -> Arc<Environment> {
+    Arc::new(Environment::from_image(Image {
+        width: 2,
+        height: 2,
+        pixels: vec![c; 4],
+    }))
+}
+
+fn world(instances: Vec<Instance>, env: Arc<Environment>, ior: f32) -> World {
+    World {
+        instances,
+        plane: None,
+        env,
+        lights: liquids_render::trace::default_lights(),
+        optics: LiquidOptics {
+            ior,
+            reflectivity: 0.2,
+        },
+        max_depth: 8,
+        ambient: 0.6,
+    }
+}
+
+/// An axis-aligned box, outward winding, flat normals per face.
+fn cuboid(min: Vec3, max: Vec3) -> TriMesh {
+    let mut m = TriMesh::default();
+    let faces: [(Vec3, [Vec3; 4]); 6] = {
+        let c = |x: f32, y: f32, z: f32| Vec3::new(
+            if x > 0.0 { max.x } else { min.x },
+            if y > 0.0 { max.y } else { min.y },
+            if z > 0.0 { max.z } else { min.z },
+        );
+        [
+            (Vec3::Z, [c(0., 0., 1.), c(1., 0., 1.), c(1., 1., 1.), c(0., 1., 1.)]),
+            (-Vec3::Z, [c(0., 0., 0.), c(0., 1., 0.), c(1., 1., 0.), c(1., 0., 0.)]),
+            (Vec3::X, [c(1., 0., 0.), c(1., 1., 0.), c(1., 1., 1.), c(1., 0., 1.)]),
+            (-Vec3::X, [c(0., 0., 0.), c(0., 0., 1.), c(0., 1., 1.), c(0., 1., 0.)]),
+            (Vec3::Y, [c(0., 1., 0.), c(0., 1., 1.), c(1., 1., 1.), c(1., 1., 0.)]),
+            (-Vec3::Y, [c(0., 0., 0.), c(1., 0., 0.), c(1., 0., 1.), c(0., 0., 1.)]),
+        ]
+    };
+    for (n, q) in faces {
+        let b = m.positions.len() as u32;
+        m.positions.extend(q);
+        m.normals.extend([n; 4]);
+        m.triangles.push([b, b + 1, b + 2]);
+        m.triangles.push([b, b + 2, b + 3]);
+    }
+    m
+}
+
+/// A geodesic sphere (subdivided icosahedron), outward winding and exact normals.
+fn sphere(centre: Vec3, r: f32, subdivisions: u32) -> TriMesh {
+    let t = (1.0 + 5f32.sqrt()) / 2.0;
+    let mut p: Vec<Vec3> = [
+        (-1., t, 0.), (1., t, 0.), (-1., -t, 0.), (1., -t, 0.),
+        (0., -1., t), (0., 1., t), (0., -1., -t), (0., 1., -t),
+        (t, 0., -1.), (t, 0., 1.), (-t, 0., -1.), (-t, 0., 1.),
+    ]
+    .iter()
+    .map(|&(x, y, z)| Vec3::new(x, y, z).normalize())
+    .collect();
+    let mut tris: Vec<[u32; 3]> = vec![
+        [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11],
+        [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
+        [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
+        [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
+    ];
+    for _ in 0..subdivisions {
+        let mut mid = std::collections::HashMap::new();
+        let mut next = Vec::new();
+        for t in &tris {
+            let mut m = [0u32; 3];
+            for e in 0..3 {
+                let (a, b) = (t[e].min(t[(e + 1) % 3]), t[e].max(t[(e + 1) % 3]));
+                m[e] = *mid.entry((a, b)).or_insert_with(|| {
+                    p.push((p[a as usize] + p[b as usize]).normalize());
+                    p.len() as u32 - 1
+                });
+            }
+            next.push([t[0], m[0], m[2]]);
+            next.push([t[1], m[1], m[0]]);
+            next.push([t[2], m[2], m[1]]);
+            next.push([m[0], m[1], m[2]]);
+        }
+        tris = next;
+    }
+    TriMesh {
+        positions: p.iter().map(|&q| centre + r * q).collect(),
+        normals: p.clone(),
+        triangles: tris,
+    }
+}
+
+#[test]
+fn a_flat_liquid_layer_shifts_the_floor_pattern_by_the_snell_amount() {
+    // Bands 10 mm wide along world y on the floor z = 0, under 50 mm of liquid, seen from 45
+    // degrees above. Every pixel whose analytic (Snell) floor point is more than half a pixel
+    // from a band edge must show that band; the straight-line (no refraction) prediction must
+    // be wrong for many pixels, so the test can fail.
+    let (h, ior) = (0.05f32, 1.33f32);
+    let floor = TriMesh {
+        // Local frame: y = 0 plane, rotated so local z runs along world y (the bands' axis).
+        positions: vec![
+            Vec3::new(-0.5, 0.0, -0.5),
+            Vec3::new(0.5, 0.0, -0.5),
+            Vec3::new(0.5, 0.0, 0.5),
+            Vec3::new(-0.5, 0.0, 0.5),
+        ],
+        normals: vec![-Vec3::Y; 4],
+        triangles: vec![[0, 2, 1], [0, 3, 2]],
+    };
+    let rot = Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
+    assert!((rot * Vec3::Z - Vec3::Y).length() < 1e-6);
+    let floor_pose = Pose {
+        rotation: rot,
+        translation: Vec3::ZERO,
+    };
+    let bands = BOWL_TEXTURES[2]; // green-bands, period 0.02 m
+    let water = cuboid(Vec3::new(-0.5, -0.5, -0.01), Vec3::new(0.5, 0.5, h));
+    let cam = Camera::look_at(Vec3::new(0.0, -0.25, 0.25 + h), Vec3::new(0.0, 0.0, h), 30.0, 160, 120);
+    let instances = |with_water: bool| {
+        let mut v = vec![Instance::new(Object::Table, bvh(&floor), floor_pose, Some(bands))];
+        if with_water {
+            v.push(Instance::new(Object::Liquid, bvh(&water), Pose::IDENTITY, None));
+        }
+        v
+    };
+    let mut w = world(instances(true), plain_env(Vec3::splat(0.5)), ior);
+    w.optics.reflectivity = 0.0;
+    let rgb = render_rgb(&w, &cam, &sample_pattern(1));
+
+    // Analytic floor point seen by a pixel centre, with or without refraction.
+    let floor_y = |x: f32, y: f32, refract: bool| -> f32 {
+        let r = cam.ray(x, y);
+        let t = (h - r.origin.z) / r.dir.z;
+        let p = r.at(t);
+        let d = if refract {
+            liquids_render::optics::refract(r.dir, Vec3::Z, 1.0 / ior).unwrap()
+        } else {
+            r.dir
+        };
+        (p + d * (-h / d.z)).y
+    };
+    let band_a = |y: f32| (y / 0.02).rem_euclid(1.0) < 0.5;
+    let (mut checked, mut wrong, mut straight_wrong) = (0, 0, 0);
+    for py in 0..cam.height {
+        for px in 0..cam.width {
+            let (x, y) = (px as f32 + 0.5, py as f32 + 0.5);
+            let fy = floor_y(x, y, true);
+            let per_px = (floor_y(x, y + 0.5, true) - floor_y(x, y - 0.5, true)).abs();
+            let edge = (fy / 0.01).round() * 0.01;
+            if (fy - edge).abs() < 0.5 * per_px {
+                continue;
+            }
+            let c = rgb[(py * cam.width + px) as usize];
+            // Band a is green (G/R about 2.5), band b near white (about 1).
+            let seen_a = c[1] as f32 > 1.6 * c[0] as f32;
+            checked += 1;
+            if seen_a != band_a(fy) {
+                wrong += 1;
+            }
+            if seen_a != band_a(floor_y(x, y, false)) {
+                straight_wrong += 1;
+            }
+        }
+    }
+    assert!(checked > 10_000, "{checked}");
+    assert_eq!(wrong, 0, "{wrong} of {checked} pixels disagree with Snell's law by > 0.5 px");
+    assert!(straight_wrong > checked / 5, "refraction made no difference: {straight_wrong}");
+}
+
+#[test]
+fn a_liquid_sphere_inverts_the_background_like_a_lens() {
+    // Background plane: red above, blue below, far behind a liquid ball. Through a ball lens
+    // (n = 1.33, focal length ~2 R) the image is inverted: the ball's upper part shows blue.
+    let r = 0.05;
+    let ball = sphere(Vec3::ZERO, r, 5);
+    let cam = Camera::look_at(Vec3::new(0.0, -0.5, 0.0), Vec3::ZERO, 30.0, 120, 120);
+    let mut w = world(
+        vec![Instance::new(Object::Liquid, bvh(&ball), Pose::IDENTITY, None)],
+        plain_env(Vec3::ZERO),
+        1.33,
+    );
+    w.optics.reflectivity = 0.0;
+    w.lights.clear();
+    let (wi, hi) = (64u32, 64u32);
+    let pixels = (0..hi)
+        .flat_map(|y| (0..wi).map(move |_| if y < hi / 2 { Vec3::X } else { Vec3::Z }))
+        .collect();
+    w.plane = Some(BackgroundPlane::behind(&cam, Vec3::ZERO, 1.0, Image { width: wi, height: hi, pixels }));
+    let rgb = render_rgb(&w, &cam, &sample_pattern(1));
+    let at = |x: f32, z: f32| {
+        let (px, py, _) = cam.project(Vec3::new(x, -r, z)).unwrap();
+        rgb[(py as u32 * cam.width + px as u32) as usize]
+    };
+    // Outside the ball: upright.
+    assert_eq!(at(0.0, 2.0 * r), [255, 0, 0]);
+    assert_eq!(at(0.0, -2.0 * r), [0, 0, 255]);
+    // Through the ball, well inside its rim: inverted.
+    for f in [0.2, 0.4, 0.6] {
+        let up = at(0.0, f * r);
+        let down = at(0.0, -f * r);
+        assert!(up[2] > 200 && up[0] < 30, "upper part at {f}: {up:?}");
+        assert!(down[0] > 200 && down[2] < 30, "lower part at {f}: {down:?}");
+    }
+}
+
+#[test]
+fn a_spheres_label_covers_its_analytic_projected_disk() {
+    let (r, d) = (0.04f32, 0.4f32);
+    let ball = sphere(Vec3::ZERO, r, 6);
+    let cam = Camera::look_at(Vec3::new(0.0, -d, 0.0), Vec3::ZERO, 40.0, 400, 300);
+    let w = world(
+        vec![Instance::new(Object::Liquid, bvh(&ball), Pose::IDENTITY, None)],
+        plain_env(Vec3::ZERO),
+        1.33,
+    );
+    let (labels, depth) = render_labels(&w, &cam);
+    let covered = labels.iter().filter(|l| l[2] == 255).count() as f64;
+    assert!(labels.iter().all(|l| l[0] == 0 && l[1] == 0 && (l[3] == 255) == (l[2] == 255)));
+    // The silhouette of a sphere seen from a point is a circle of angular radius asin(r / d).
+    let f_px = 150.0 / (20f64.to_radians().tan());
+    let rad = f_px * ((r / d) as f64).asin().tan();
+    let disk = std::f64::consts::PI * rad * rad;
+    assert!((covered - disk).abs() / disk < 0.01, "{covered} px vs {disk}");
+    // The nearest point of the ball is at depth d - r.
+    let centre = depth[150 * 400 + 200] as f32;
+    assert!((centre - 1000.0 * (d - r)).abs() <= 1.0, "{centre}");
+}
+
+/// The upright cup with liquid in it (a solid of the cavity's shape, a little inside the
+/// wall), as `(cup, liquid)` meshes.
+fn cup_with_liquid() -> (TriMesh, TriMesh) {
+    let cup = Container::new(ContainerKind::Cup);
+    let scene = liquids_scene::Scene::new(SceneConfig::default()).unwrap();
+    let pts = liquids_sim::pour::seed_particles(&scene, 0.004, 0.0, 0);
+    // seed_particles fills the source in its world pose at t = 0; bring them to the cup's frame.
+    let pose = scene.source_pose(0.0);
+    let local: Vec<Vec3> = pts.iter().map(|&p| pose.inverse_apply(p)).collect();
+    let liquid = liquids_render::surface::reconstruct(&local, 0.004, &SurfaceConfig::default()).unwrap();
+    (cup.mesh(64), liquid)
+}
+
+#[test]
+fn liquid_inside_the_cup_seen_from_the_side_is_labelled_hidden() {
+    let (cup, liquid) = cup_with_liquid();
+    let cam = Camera::look_at(Vec3::new(0.0, -0.4, 0.03), Vec3::new(0.0, 0.0, 0.03), 30.0, 200, 150);
+    let w = world(
+        vec![
+            Instance::new(Object::Cup, bvh(&cup), Pose::IDENTITY, Some(CUP_TEXTURES[0])),
+            Instance::new(Object::Liquid, bvh(&liquid), Pose::IDENTITY, None),
+        ],
+        plain_env(Vec3::ZERO),
+        1.33,
+    );
+    let (labels, _) = render_labels(&w, &cam);
+    let hidden = labels.iter().filter(|l| l[2] == 255 && l[3] == 85 && l[0] == 255).count();
+    assert!(hidden > 1000, "{hidden}");
+    assert!(labels.iter().all(|l| l[3] != 255), "liquid visible through an opaque wall");
+    // Looking down into the cup, the liquid is visible.
+    let top = Camera::look_at(Vec3::new(0.0, -0.2, 0.4), Vec3::new(0.0, 0.0, 0.03), 30.0, 200, 150);
+    let (labels, _) = render_labels(&w, &top);
+    assert!(labels.iter().filter(|l| l[3] == 255).count() > 500);
+}
+
+#[test]
+fn visible_label_and_colour_agree_at_the_edges() {
+    // The cup alone in a pure green world, no background plane: at 1 spp (the pixel-centre
+    // ray) a pixel differs from the green exactly where A says cup; at 4 spp every pixel that
+    // differs is at most one pixel from an A = cup pixel and every A = cup pixel differs.
+    let (cup, _) = cup_with_liquid();
+    let cam = Camera::look_at(Vec3::new(0.05, -0.35, 0.12), Vec3::new(0.0, 0.0, 0.04), 35.0, 160, 120);
+    let w = world(
+        vec![Instance::new(Object::Cup, bvh(&cup), Pose::IDENTITY, Some(CUP_TEXTURES[0]))],
+        plain_env(Vec3::Y),
+        1.33,
+    );
+    const GREEN: [u8; 3] = [0, 255, 0];
+    let (labels, _) = render_labels(&w, &cam);
+    let rgb1 = render_rgb(&w, &cam, &sample_pattern(1));
+    let cup_px = labels.iter().filter(|l| l[3] == 85).count();
+    assert!(cup_px > 1000);
+    for (l, c) in labels.iter().zip(&rgb1) {
+        assert_eq!(l[3] == 85, *c != GREEN, "{l:?} {c:?}");
+    }
+    let rgb4 = render_rgb(&w, &cam, &sample_pattern(4));
+    let (wd, ht) = (cam.width as i64, cam.height as i64);
+    for y in 0..ht {
+        for x in 0..wd {
+            let i = (y * wd + x) as usize;
+            if labels[i][3] == 85 {
+                assert!(rgb4[i] != GREEN);
+            } else if rgb4[i] != GREEN {
+                let near = (-1..=1).any(|dy| {
+                    (-1..=1).any(|dx| {
+                        let (u, v) = (x + dx, y + dy);
+                        u >= 0 && v >= 0 && u < wd && v < ht && labels[(v * wd + u) as usize][3] == 85
+                    })
+                });
+                assert!(near, "colour without a label nearby at {x},{y}");
+            }
+        }
+    }
+}
+
+fn tiny_sim(dir: &Path) -> SimConfig {
+    let scene = SceneConfig {
+        source: ContainerKind::Cup,
+        target: ContainerKind::Bowl,
+        fill: 0.6,
+        trajectory: Trajectory::Fast,
+    };
+    let mut cfg = SimConfig::new(scene, Preset::Quick);
+    cfg.solver.spacing = 0.008;
+    cfg.seconds = 0.2;
+    cfg.settle_seconds = 0.05;
+    simulate(&cfg, dir, &mut |_| {}).unwrap();
+    cfg
+}
+
+fn small(frames: [usize; 2]) -> RenderConfig {
+    RenderConfig {
+        width: 64,
+        height: 48,
+        frames: Some(frames),
+        spp: 1,
+        ..RenderConfig::default()
+    }
+}
+
+#[test]
+fn a_sequence_is_complete_deterministic_resumable_and_refuses_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let sim = dir.path().join("sim");
+    tiny_sim(&sim);
+    let out = dir.path().join("seq");
+    let cfg = small([2, 5]);
+    let mut calls = 0;
+    let rep = render_sequence(&sim, &out, &cfg, &mut |_, _| calls += 1).unwrap();
+    assert!(!rep.skipped);
+    assert_eq!(calls, 3);
+    assert!(!dir.path().join(".seq.partial").exists());
+    for sub in ["rgb", "labels", "depth"] {
+        for k in 2..5 {
+            let p = out.join(sub).join(format!("{k:06}.png"));
+            let img = image::open(&p).unwrap();
+            assert_eq!((img.width(), img.height()), (64, 48), "{}", p.display());
+        }
+        assert!(!out.join(sub).join("000005.png").exists());
+    }
+    let labels = image::open(out.join("labels/000002.png")).unwrap().to_rgba8();
+    assert!(labels.pixels().all(|p| [0, 85, 170, 255].contains(&p[3])));
+    assert!(matches!(image::open(out.join("depth/000002.png")).unwrap(), image::DynamicImage::ImageLuma16(_)));
+    let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["sim_id"], "cup-bowl-60-fast");
+    assert_eq!(meta["config"]["view"], "s-level-mid");
+    assert_eq!(meta["frames"], serde_json::json!([2, 5]));
+
+    // Same bytes with one thread; a rerun with the same settings does nothing.
+    let again = dir.path().join("again");
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    pool.install(|| render_sequence(&sim, &again, &cfg, &mut |_, _| {})).unwrap();
+    for f in ["meta.json", "rgb/000003.png", "labels/000003.png", "depth/000003.png"] {
+        assert_eq!(std::fs::read(out.join(f)).unwrap(), std::fs::read(again.join(f)).unwrap(), "{f}");
+    }
+    assert!(render_sequence(&sim, &out, &cfg, &mut |_, _| {}).unwrap().skipped);
+    // Different settings into a finished sequence: refused.
+    let other = RenderConfig { ior: 1.1, ..cfg.clone() };
+    assert!(matches!(render_sequence(&sim, &out, &other, &mut |_, _| {}), Err(Error::OutputExists(_))));
+    // A leftover partial directory is redone.
+    let partial = dir.path().join(".fresh.partial");
+    std::fs::create_dir_all(partial.join("rgb")).unwrap();
+    std::fs::write(partial.join("rgb/000002.png"), b"garbage").unwrap();
+    render_sequence(&sim, &dir.path().join("fresh"), &cfg, &mut |_, _| {}).unwrap();
+    assert_eq!(
+        std::fs::read(dir.path().join("fresh/rgb/000002.png")).unwrap(),
+        std::fs::read(out.join("rgb/000002.png")).unwrap()
+    );
+    // No liquid: no B label anywhere.
+    let neg = dir.path().join("neg");
+    render_sequence(&sim, &neg, &RenderConfig { liquid: false, ..cfg.clone() }, &mut |_, _| {}).unwrap();
+    let l = image::open(neg.join("labels/000004.png")).unwrap().to_rgba8();
+    assert!(l.pixels().all(|p| p[2] == 0 && p[3] != 255));
+
+    // Bad input: each error names the culprit and leaves no finished sequence.
+    let missing = dir.path().join("nosuchsim");
+    let e = render_sequence(&missing, &dir.path().join("x1"), &cfg, &mut |_, _| {}).unwrap_err();
+    assert!(format!("{e}").contains("nosuchsim"), "{e}");
+    let corrupt = dir.path().join("corrupt");
+    std::fs::create_dir_all(&corrupt).unwrap();
+    for f in ["sim.json", "poses.json"] {
+        std::fs::copy(sim.join(f), corrupt.join(f)).unwrap();
+    }
+    std::fs::write(corrupt.join("particles.lqp"), b"LQPFjunk").unwrap();
+    let e = render_sequence(&corrupt, &dir.path().join("x2"), &cfg, &mut |_, _| {}).unwrap_err();
+    assert!(format!("{e}").contains("corrupt"), "{e}");
+    for bad in [
+        RenderConfig { width: 0, ..cfg.clone() },
+        RenderConfig { height: 9000, ..cfg.clone() },
+        RenderConfig { frames: Some([0, 99]), ..cfg.clone() },
+        RenderConfig { cup_texture: 7, ..cfg.clone() },
+        RenderConfig { ior: 0.5, ..cfg.clone() },
+    ] {
+        let e = render_sequence(&sim, &dir.path().join("x3"), &bad, &mut |_, _| {}).unwrap_err();
+        assert!(!format!("{e}").is_empty());
+    }
+    let bad_env = RenderConfig {
+        env: liquids_render::Source::Path(dir.path().join("sim/sim.json")),
+        ..cfg.clone()
+    };
+    let e = render_sequence(&sim, &dir.path().join("x4"), &bad_env, &mut |_, _| {}).unwrap_err();
+    assert!(format!("{e}").contains("sim.json"), "{e}");
+    for x in ["x1", "x2", "x3", "x4"] {
+        assert!(!dir.path().join(x).join("meta.json").exists(), "{x}");
+    }
+}
