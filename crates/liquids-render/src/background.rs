@@ -113,7 +113,10 @@ impl Source {
         if !p.exists() {
             return Err(Error::Io {
                 path: p,
-                source: std::io::Error::new(std::io::ErrorKind::NotFound, format!("{what} not found")),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    format!("{what} not found"),
+                ),
             });
         }
         Ok(Source::Path(p))
@@ -146,6 +149,11 @@ impl Environment {
         Environment { image, ambient }
     }
 
+    /// The equirectangular image.
+    pub fn image(&self) -> &Image {
+        &self.image
+    }
+
     /// The colour seen along unit direction `d`.
     pub fn lookup(&self, d: Vec3) -> Vec3 {
         let u = 0.5 + d.y.atan2(d.x) / std::f32::consts::TAU;
@@ -156,14 +164,54 @@ impl Environment {
 
 /// Palettes of the built-in rooms: wall, floor, ceiling, accent.
 const ROOMS: [[Vec3; 4]; BUILTIN] = [
-    [Vec3::new(0.85, 0.84, 0.80), Vec3::new(0.35, 0.30, 0.25), Vec3::new(0.95, 0.95, 0.95), Vec3::new(0.20, 0.35, 0.60)],
-    [Vec3::new(0.55, 0.65, 0.75), Vec3::new(0.25, 0.25, 0.28), Vec3::new(0.90, 0.90, 0.92), Vec3::new(0.80, 0.50, 0.20)],
-    [Vec3::new(0.75, 0.70, 0.55), Vec3::new(0.45, 0.28, 0.15), Vec3::new(0.85, 0.82, 0.75), Vec3::new(0.15, 0.45, 0.25)],
-    [Vec3::new(0.30, 0.32, 0.35), Vec3::new(0.15, 0.15, 0.15), Vec3::new(0.60, 0.60, 0.62), Vec3::new(0.90, 0.85, 0.30)],
-    [Vec3::new(0.92, 0.92, 0.92), Vec3::new(0.70, 0.70, 0.72), Vec3::new(1.00, 1.00, 1.00), Vec3::new(0.70, 0.10, 0.10)],
-    [Vec3::new(0.60, 0.45, 0.40), Vec3::new(0.30, 0.20, 0.18), Vec3::new(0.80, 0.75, 0.70), Vec3::new(0.20, 0.20, 0.50)],
-    [Vec3::new(0.45, 0.60, 0.45), Vec3::new(0.50, 0.45, 0.40), Vec3::new(0.88, 0.92, 0.88), Vec3::new(0.55, 0.20, 0.45)],
-    [Vec3::new(0.70, 0.75, 0.85), Vec3::new(0.20, 0.22, 0.30), Vec3::new(0.95, 0.97, 1.00), Vec3::new(0.95, 0.60, 0.60)],
+    [
+        Vec3::new(0.85, 0.84, 0.80),
+        Vec3::new(0.35, 0.30, 0.25),
+        Vec3::new(0.95, 0.95, 0.95),
+        Vec3::new(0.20, 0.35, 0.60),
+    ],
+    [
+        Vec3::new(0.55, 0.65, 0.75),
+        Vec3::new(0.25, 0.25, 0.28),
+        Vec3::new(0.90, 0.90, 0.92),
+        Vec3::new(0.80, 0.50, 0.20),
+    ],
+    [
+        Vec3::new(0.75, 0.70, 0.55),
+        Vec3::new(0.45, 0.28, 0.15),
+        Vec3::new(0.85, 0.82, 0.75),
+        Vec3::new(0.15, 0.45, 0.25),
+    ],
+    [
+        Vec3::new(0.30, 0.32, 0.35),
+        Vec3::new(0.15, 0.15, 0.15),
+        Vec3::new(0.60, 0.60, 0.62),
+        Vec3::new(0.90, 0.85, 0.30),
+    ],
+    [
+        Vec3::new(0.92, 0.92, 0.92),
+        Vec3::new(0.70, 0.70, 0.72),
+        Vec3::new(1.00, 1.00, 1.00),
+        Vec3::new(0.70, 0.10, 0.10),
+    ],
+    [
+        Vec3::new(0.60, 0.45, 0.40),
+        Vec3::new(0.30, 0.20, 0.18),
+        Vec3::new(0.80, 0.75, 0.70),
+        Vec3::new(0.20, 0.20, 0.50),
+    ],
+    [
+        Vec3::new(0.45, 0.60, 0.45),
+        Vec3::new(0.50, 0.45, 0.40),
+        Vec3::new(0.88, 0.92, 0.88),
+        Vec3::new(0.55, 0.20, 0.45),
+    ],
+    [
+        Vec3::new(0.70, 0.75, 0.85),
+        Vec3::new(0.20, 0.22, 0.30),
+        Vec3::new(0.95, 0.97, 1.00),
+        Vec3::new(0.95, 0.60, 0.60),
+    ],
 ];
 
 /// Built-in panorama `k`: a room with windows, lamps, shelves and posters.
@@ -190,7 +238,11 @@ pub fn builtin_panorama(k: usize, width: u32, height: u32) -> Image {
             } else if elev < -0.25 {
                 // Floor tiles.
                 let (a, b) = ((u * 48.0).floor() as i32, ((-elev) * 20.0).floor() as i32);
-                let tile = if (a + b).rem_euclid(2) == 0 { 1.0 } else { 0.85 };
+                let tile = if (a + b).rem_euclid(2) == 0 {
+                    1.0
+                } else {
+                    0.85
+                };
                 floor * tile * (0.9 + 0.1 * fbm(Vec3::new(u * 90.0, elev * 60.0, seed)))
             } else {
                 // Walls: windows, shelves, posters, a skirting board.
@@ -203,12 +255,20 @@ pub fn builtin_panorama(k: usize, width: u32, height: u32) -> Image {
                 } else if h > 0.75 && (0.1..0.9).contains(&f) && (0.0..0.45).contains(&elev) {
                     // Window: bright sky with mullions.
                     let mull = (f * 3.0).fract() < 0.06 || (elev * 9.0).fract() < 0.06;
-                    c = if mull { wall * 0.5 } else { Vec3::new(0.75, 0.85, 1.0) };
+                    c = if mull {
+                        wall * 0.5
+                    } else {
+                        Vec3::new(0.75, 0.85, 1.0)
+                    };
                 } else if h > 0.5 && (0.15..0.85).contains(&f) && (-0.1..0.3).contains(&elev) {
                     // Shelf with boxes.
                     let shelf = (elev * 12.0).fract() < 0.12;
                     let item = hash3(Vec3::new((u * 120.0).floor(), (elev * 12.0).floor(), seed));
-                    c = if shelf { accent * 0.3 } else { accent.lerp(Vec3::splat(item), 0.6) * 0.8 };
+                    c = if shelf {
+                        accent * 0.3
+                    } else {
+                        accent.lerp(Vec3::splat(item), 0.6) * 0.8
+                    };
                 } else if h > 0.35 && (0.3..0.7).contains(&f) && (0.1..0.3).contains(&elev) {
                     c = accent; // poster
                 }
@@ -246,7 +306,10 @@ impl Video {
             Source::Builtin(k) => Ok(Video::Builtin(*k)),
             Source::Path(p) if p.is_dir() => {
                 let mut files: Vec<PathBuf> = std::fs::read_dir(p)
-                    .map_err(|source| Error::Io { path: p.clone(), source })?
+                    .map_err(|source| Error::Io {
+                        path: p.clone(),
+                        source,
+                    })?
                     .filter_map(|e| e.ok().map(|e| e.path()))
                     .filter(|f| {
                         f.extension().and_then(|e| e.to_str()).is_some_and(|e| {
@@ -348,7 +411,7 @@ pub fn builtin_video_frame(k: usize, t: f32, (width, height): (u32, u32)) -> Ima
         for i in 0..width {
             let x = (i as f32 + 0.5) / height as f32; // 0..aspect
             let y = 1.0 - (j as f32 + 0.5) / height as f32; // 0 bottom .. 1 top
-            // The wall: one of several finishes, then a floor strip.
+                                                            // The wall: one of several finishes, then a floor strip.
             let mut c = if y < 0.18 {
                 floor * (0.85 + 0.15 * fbm(Vec3::new(x * 30.0, y * 30.0, seed)))
             } else {
@@ -362,17 +425,26 @@ pub fn builtin_video_frame(k: usize, t: f32, (width, height): (u32, u32)) -> Ima
                         if bx < 0.06 || by < 0.1 {
                             Vec3::splat(0.75)
                         } else {
-                            wall * (0.8 + 0.25 * hash3(Vec3::new((x * 8.0 + off).floor(), row, seed)))
+                            wall * (0.8
+                                + 0.25 * hash3(Vec3::new((x * 8.0 + off).floor(), row, seed)))
                         }
                     }
                     1 => {
                         // Whiteboard and cabinets.
                         if (0.45..0.85).contains(&y) && (0.2..aspect * 0.6).contains(&x) {
                             let ink = (x * 40.0 + (y * 23.0).sin() * 3.0).sin() > 0.97;
-                            if ink { accent } else { Vec3::splat(0.95) }
+                            if ink {
+                                accent
+                            } else {
+                                Vec3::splat(0.95)
+                            }
                         } else if y < 0.4 {
                             let door = (x * 5.0).fract() < 0.03;
-                            if door { wall * 0.5 } else { wall * 0.9 }
+                            if door {
+                                wall * 0.5
+                            } else {
+                                wall * 0.9
+                            }
                         } else {
                             wall
                         }
@@ -392,9 +464,15 @@ pub fn builtin_video_frame(k: usize, t: f32, (width, height): (u32, u32)) -> Ima
                     _ => {
                         // Plaster with posters.
                         let px = (x * 2.5).floor();
-                        let inside = (x * 2.5).fract() > 0.25 && (x * 2.5).fract() < 0.75 && (0.5..0.8).contains(&y);
+                        let inside = (x * 2.5).fract() > 0.25
+                            && (x * 2.5).fract() < 0.75
+                            && (0.5..0.8).contains(&y);
                         if inside && hash3(Vec3::new(px, 3.0, seed)) > 0.3 {
-                            Vec3::new(hash3(Vec3::new(px, 4.0, seed)), hash3(Vec3::new(px, 5.0, seed)), 0.5)
+                            Vec3::new(
+                                hash3(Vec3::new(px, 4.0, seed)),
+                                hash3(Vec3::new(px, 5.0, seed)),
+                                0.5,
+                            )
                         } else {
                             wall * (0.85 + 0.15 * fbm(Vec3::new(x * 12.0, y * 12.0, seed)))
                         }
@@ -445,8 +523,16 @@ mod tests {
         for k in 0..BUILTIN {
             let a = builtin_video_frame(k, 0.0, (160, 120));
             let b = builtin_video_frame(k, 1.0, (160, 120));
-            let changed = a.pixels.iter().zip(&b.pixels).filter(|(p, q)| (**p - **q).length() > 0.05).count();
-            assert!(changed > 200, "video {k} moved only {changed} pixels in 1 s");
+            let changed = a
+                .pixels
+                .iter()
+                .zip(&b.pixels)
+                .filter(|(p, q)| (**p - **q).length() > 0.05)
+                .count();
+            assert!(
+                changed > 200,
+                "video {k} moved only {changed} pixels in 1 s"
+            );
             if k > 0 {
                 let prev = builtin_video_frame(k - 1, 0.0, (160, 120));
                 assert!((prev.mean() - a.mean()).length() > 0.01 || prev.pixels != a.pixels);
@@ -456,7 +542,9 @@ mod tests {
 
     #[test]
     fn panoramas_wrap_and_differ() {
-        let means: Vec<Vec3> = (0..BUILTIN).map(|k| builtin_panorama(k, 128, 64).mean()).collect();
+        let means: Vec<Vec3> = (0..BUILTIN)
+            .map(|k| builtin_panorama(k, 128, 64).mean())
+            .collect();
         for i in 0..BUILTIN {
             for j in i + 1..BUILTIN {
                 assert!((means[i] - means[j]).length() > 0.02, "{i} {j}");
@@ -471,10 +559,15 @@ mod tests {
 
     #[test]
     fn bad_sources_are_named() {
-        assert!(matches!(Source::parse("background", "3").unwrap(), Source::Builtin(3)));
+        assert!(matches!(
+            Source::parse("background", "3").unwrap(),
+            Source::Builtin(3)
+        ));
         let e = Source::parse("background", "9").unwrap_err().to_string();
         assert!(e.contains("'9'"), "{e}");
-        let e = Source::parse("background", "/no/such/video.mp4").unwrap_err().to_string();
+        let e = Source::parse("background", "/no/such/video.mp4")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("/no/such/video.mp4"), "{e}");
     }
 }

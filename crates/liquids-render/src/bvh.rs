@@ -174,9 +174,7 @@ impl Bvh {
         let mut stack = [0u32; 64];
         let mut sp = 0usize;
         let mut node = 0u32;
-        if slab(&self.nodes[0], ray.origin, inv, ray.t_min, t_best).is_none() {
-            return None;
-        }
+        slab(&self.nodes[0], ray.origin, inv, ray.t_min, t_best)?;
         loop {
             let n = &self.nodes[node as usize];
             if n.count > 0 {
@@ -415,7 +413,14 @@ pub(crate) fn safe_recip(d: Vec3) -> Vec3 {
 /// Whether the ray (origin `o`, `inv` from [`safe_recip`]) meets the box within
 /// `(t_min, t_max)`.
 #[inline(always)]
-pub(crate) fn ray_meets_box(o: Vec3, inv: Vec3, min: Vec3, max: Vec3, t_min: f32, t_max: f32) -> bool {
+pub(crate) fn ray_meets_box(
+    o: Vec3,
+    inv: Vec3,
+    min: Vec3,
+    max: Vec3,
+    t_min: f32,
+    t_max: f32,
+) -> bool {
     let t0 = (min - o) * inv;
     let t1 = (max - o) * inv;
     t0.min(t1).max_element().max(t_min) <= t0.max(t1).min_element().min(t_max)
@@ -489,7 +494,11 @@ mod tests {
             .iter()
             .map(|t| {
                 let [a, b, c] = t.map(|i| p[i as usize]);
-                Tri { v0: a, e1: b - a, e2: c - a }
+                Tri {
+                    v0: a,
+                    e1: b - a,
+                    e2: c - a,
+                }
             })
             .collect();
         let mut misses = 0;
@@ -508,7 +517,11 @@ mod tests {
                     assert!(bvh.occluded(&ray, f32::INFINITY));
                 }
                 None => {
-                    assert!(brute.is_infinite(), "k {k} o {o} d {d} brute {brute} nodes {}", bvh.nodes.len());
+                    assert!(
+                        brute.is_infinite(),
+                        "k {k} o {o} d {d} brute {brute} nodes {}",
+                        bvh.nodes.len()
+                    );
                     assert!(!bvh.occluded(&ray, f32::INFINITY));
                     misses += 1;
                 }

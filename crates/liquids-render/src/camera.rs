@@ -327,7 +327,10 @@ mod tests {
             let c = v.camera(focus, 400, 300);
             assert!(((c.eye - focus).length() - v.distance.metres()).abs() < 1e-5);
             let (x, y, _) = c.project(focus).unwrap();
-            assert!((x - 200.0).abs() < 1e-3 && (y - 150.0).abs() < 1e-3, "{v}: {x} {y}");
+            assert!(
+                (x - 200.0).abs() < 1e-3 && (y - 150.0).abs() < 1e-3,
+                "{v}: {x} {y}"
+            );
         }
         let s = View {
             azimuth: Azimuth::S,
@@ -353,7 +356,10 @@ mod tests {
     fn sample_patterns_are_stratified() {
         assert_eq!(sample_pattern(1), vec![(0.5, 0.5)]);
         let p = sample_pattern(4);
-        assert_eq!(p, vec![(0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75)]);
+        assert_eq!(
+            p,
+            vec![(0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75)]
+        );
         let p = sample_pattern(8);
         assert_eq!(p.len(), 8);
         let mut xs: Vec<usize> = p.iter().map(|s| (s.0 * 8.0) as usize).collect();

@@ -10,6 +10,7 @@
 pub mod background;
 pub mod bvh;
 pub mod camera;
+pub mod export;
 pub mod optics;
 pub mod ray;
 pub mod sequence;

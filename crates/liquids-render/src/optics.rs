@@ -54,7 +54,9 @@ mod tests {
     #[test]
     fn fresnel_tends_to_one_at_grazing_and_total_internal_reflection() {
         assert!(fresnel(1e-4, 1.0, 1.33) > 0.99);
-        let r: Vec<f32> = (0..=90).map(|k| fresnel((k as f32).to_radians().cos(), 1.0, 1.33)).collect();
+        let r: Vec<f32> = (0..=90)
+            .map(|k| fresnel((k as f32).to_radians().cos(), 1.0, 1.33))
+            .collect();
         // Monotone in the angle from air.
         assert!(r.windows(2).all(|w| w[1] >= w[0] - 1e-6));
         // Beyond the critical angle inside water, everything is reflected.

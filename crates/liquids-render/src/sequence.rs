@@ -113,9 +113,17 @@ pub fn parse_size(s: &str) -> Result<(u32, u32)> {
         value: s.to_string(),
         why: why.to_string(),
     };
-    let (w, h) = s.split_once('x').ok_or_else(|| bad("expected WIDTHxHEIGHT, e.g. 400x300"))?;
-    let w: u32 = w.trim().parse().map_err(|_| bad("expected WIDTHxHEIGHT, e.g. 400x300"))?;
-    let h: u32 = h.trim().parse().map_err(|_| bad("expected WIDTHxHEIGHT, e.g. 400x300"))?;
+    let (w, h) = s
+        .split_once('x')
+        .ok_or_else(|| bad("expected WIDTHxHEIGHT, e.g. 400x300"))?;
+    let w: u32 = w
+        .trim()
+        .parse()
+        .map_err(|_| bad("expected WIDTHxHEIGHT, e.g. 400x300"))?;
+    let h: u32 = h
+        .trim()
+        .parse()
+        .map_err(|_| bad("expected WIDTHxHEIGHT, e.g. 400x300"))?;
     Ok((w, h))
 }
 
@@ -129,7 +137,11 @@ pub fn parse_frames(s: &str) -> Result<(usize, Option<usize>)> {
     match s.split_once("..") {
         Some((a, b)) => {
             let a = a.parse().map_err(|_| bad())?;
-            let b = if b.is_empty() { None } else { Some(b.parse().map_err(|_| bad())?) };
+            let b = if b.is_empty() {
+                None
+            } else {
+                Some(b.parse().map_err(|_| bad())?)
+            };
             Ok((a, b))
         }
         None => {
@@ -142,10 +154,16 @@ pub fn parse_frames(s: &str) -> Result<(usize, Option<usize>)> {
 impl RenderConfig {
     /// Checks every value.
     pub fn validate(&self) -> Result<()> {
-        let bad = |name: &'static str, value: String, why: String| Err(Error::BadValue { name, value, why });
+        let bad = |name: &'static str, value: String, why: String| {
+            Err(Error::BadValue { name, value, why })
+        };
         for (name, v) in [("width", self.width), ("height", self.height)] {
             if v == 0 || v > MAX_SIDE {
-                return bad(name, v.to_string(), format!("must be 1..={MAX_SIDE} pixels"));
+                return bad(
+                    name,
+                    v.to_string(),
+                    format!("must be 1..={MAX_SIDE} pixels"),
+                );
             }
         }
         if !(1..=1024).contains(&self.spp) {
@@ -155,13 +173,25 @@ impl RenderConfig {
             return bad("ior", self.ior.to_string(), "must be in [1, 3]".into());
         }
         if !(self.reflectivity.is_finite() && (0.0..=1.0).contains(&self.reflectivity)) {
-            return bad("reflectivity", self.reflectivity.to_string(), "must be in [0, 1]".into());
+            return bad(
+                "reflectivity",
+                self.reflectivity.to_string(),
+                "must be in [0, 1]".into(),
+            );
         }
         if !(1..=64).contains(&self.max_depth) {
-            return bad("max_depth", self.max_depth.to_string(), "must be 1..=64".into());
+            return bad(
+                "max_depth",
+                self.max_depth.to_string(),
+                "must be 1..=64".into(),
+            );
         }
         if !(8..=4096).contains(&self.mesh_segments) {
-            return bad("mesh_segments", self.mesh_segments.to_string(), "must be 8..=4096".into());
+            return bad(
+                "mesh_segments",
+                self.mesh_segments.to_string(),
+                "must be 8..=4096".into(),
+            );
         }
         texture::find(Role::Cup, &self.cup_texture.to_string())?;
         texture::find(Role::Bowl, &self.bowl_texture.to_string())?;
@@ -220,10 +250,11 @@ pub struct Legend {
 impl Default for Legend {
     fn default() -> Self {
         Legend {
-            labels: "RGBA PNG: R=255 where the cup covers the pixel centre, G the bowl, B the liquid \
+            labels:
+                "RGBA PNG: R=255 where the cup covers the pixel centre, G the bowl, B the liquid \
                      (each rendered alone, hidden or not); A = the visible object: 0 background or \
                      table, 85 cup, 170 bowl, 255 liquid"
-                .into(),
+                    .into(),
             depth: "16-bit grey PNG: depth of the visible cup, bowl, liquid or table along the \
                     camera axis in millimetres; 0 where only the background is seen"
                 .into(),
@@ -309,14 +340,39 @@ impl SceneAssets {
 
     /// The world at one frame: containers at `poses`, the liquid's surface BVH if any, the
     /// background plane if any.
-    pub fn world(&self, poses: &FramePoses, liquid: Option<Arc<Bvh>>, plane: Option<BackgroundPlane>) -> World {
+    pub fn world(
+        &self,
+        poses: &FramePoses,
+        liquid: Option<Arc<Bvh>>,
+        plane: Option<BackgroundPlane>,
+    ) -> World {
         let mut instances = vec![
-            Instance::new(Object::Cup, self.cup.clone(), poses.source, Some(self.cup_texture)),
-            Instance::new(Object::Bowl, self.bowl.clone(), poses.target, Some(self.bowl_texture)),
-            Instance::new(Object::Table, self.table.clone(), liquids_scene::Pose::IDENTITY, Some(TABLE_TEXTURE)),
+            Instance::new(
+                Object::Cup,
+                self.cup.clone(),
+                poses.source,
+                Some(self.cup_texture),
+            ),
+            Instance::new(
+                Object::Bowl,
+                self.bowl.clone(),
+                poses.target,
+                Some(self.bowl_texture),
+            ),
+            Instance::new(
+                Object::Table,
+                self.table.clone(),
+                liquids_scene::Pose::IDENTITY,
+                Some(TABLE_TEXTURE),
+            ),
         ];
         if let Some(l) = liquid {
-            instances.push(Instance::new(Object::Liquid, l, liquids_scene::Pose::IDENTITY, None));
+            instances.push(Instance::new(
+                Object::Liquid,
+                l,
+                liquids_scene::Pose::IDENTITY,
+                None,
+            ));
         }
         World {
             instances,
@@ -325,26 +381,25 @@ impl SceneAssets {
             lights: default_lights(),
             optics: self.optics,
             max_depth: self.max_depth,
-            ambient: 0.6,
+            ambient: 0.5,
         }
     }
 }
 
-fn sim_err(dir: &Path) -> impl FnOnce(liquids_sim::Error) -> Error + '_ {
-    move |source| Error::Sim {
-        path: dir.to_path_buf(),
-        source,
-    }
+/// A simulation opened for rendering, with the frame range resolved.
+struct SimInput {
+    sim: pour::SimMeta,
+    poses: pour::PosesFile,
+    reader: FramesReader,
+    first: usize,
+    end: usize,
 }
 
-/// Renders `sim_dir` into `out` with `cfg`.
-pub fn render_sequence(sim_dir: &Path, out: &Path, cfg: &RenderConfig, progress: ProgressFn) -> Result<RenderReport> {
-    let start = Instant::now();
-    cfg.validate()?;
+fn open_sim(sim_dir: &Path, cfg: &RenderConfig) -> Result<SimInput> {
     let sim = pour::read_meta(sim_dir).map_err(sim_err(sim_dir))?;
     let poses = pour::read_poses(sim_dir).map_err(sim_err(sim_dir))?;
     let particles_path = sim_dir.join(&sim.files.particles);
-    let mut reader = FramesReader::open(&particles_path).map_err(sim_err(sim_dir))?;
+    let reader = FramesReader::open(&particles_path).map_err(sim_err(sim_dir))?;
     let n = reader.len().min(poses.frames.len());
     if n == 0 {
         return Err(Error::Image {
@@ -360,7 +415,87 @@ pub fn render_sequence(sim_dir: &Path, out: &Path, cfg: &RenderConfig, progress:
             why: format!("the simulation has frames 0..{n}"),
         });
     }
-    let scene = Scene::new(sim.config.scene.clone())?;
+    Ok(SimInput {
+        sim,
+        poses,
+        reader,
+        first,
+        end,
+    })
+}
+
+/// Writes the scene of the first frame of `cfg.frames` into `dir` (see [`crate::export`]).
+pub fn export_scene(sim_dir: &Path, cfg: &RenderConfig, dir: &Path) -> Result<()> {
+    cfg.validate()?;
+    let SimInput {
+        sim,
+        poses,
+        mut reader,
+        first,
+        ..
+    } = open_sim(sim_dir, cfg)?;
+    let scene = Scene::new(sim.config.scene)?;
+    let camera = cfg.view.camera(scene.focus(), cfg.width, cfg.height);
+    let frame = reader.frame(first).map_err(sim_err(sim_dir))?;
+    let liquid = if cfg.liquid {
+        Some(surface::reconstruct(
+            &frame.positions,
+            sim.config.solver.spacing,
+            &cfg.surface,
+        )?)
+    } else {
+        None
+    };
+    let env = Environment::load(&cfg.env)?;
+    let bg = Video::open(&cfg.background, 1)?.frame(0, poses.fps as f32)?;
+    let plane = BackgroundPlane::behind(&camera, scene.focus(), PLANE_BEHIND, bg);
+    let (cup, bowl) = (
+        scene.source.mesh(cfg.mesh_segments),
+        scene.target.mesh(cfg.mesh_segments),
+    );
+    let table = scene.table.mesh();
+    let p = &poses.frames[first];
+    crate::export::write_scene(
+        dir,
+        &crate::export::ExportMeshes {
+            cup: (&cup, p.source),
+            bowl: (&bowl, p.target),
+            table: &table,
+            liquid: liquid.as_ref(),
+        },
+        &camera,
+        scene.focus(),
+        &default_lights(),
+        cfg.ior,
+        env.image(),
+        &plane,
+    )
+}
+
+fn sim_err(dir: &Path) -> impl FnOnce(liquids_sim::Error) -> Error + '_ {
+    move |source| Error::Sim {
+        path: dir.to_path_buf(),
+        source,
+    }
+}
+
+/// Renders `sim_dir` into `out` with `cfg`.
+pub fn render_sequence(
+    sim_dir: &Path,
+    out: &Path,
+    cfg: &RenderConfig,
+    progress: ProgressFn,
+) -> Result<RenderReport> {
+    let start = Instant::now();
+    cfg.validate()?;
+    let SimInput {
+        sim,
+        poses,
+        mut reader,
+        first,
+        end,
+    } = open_sim(sim_dir, cfg)?;
+    let scene = Scene::new(sim.config.scene)?;
     let camera = cfg.view.camera(scene.focus(), cfg.width, cfg.height);
     let meta = RenderMeta {
         format: "liquids-sequence/1".into(),
@@ -394,13 +529,24 @@ pub fn render_sequence(sim_dir: &Path, out: &Path, cfg: &RenderConfig, progress:
         }
         return Err(Error::OutputExists(out.to_path_buf()));
     }
-    if out.exists() && std::fs::read_dir(out).map_err(io_err(out))?.next().is_some() {
+    if out.exists()
+        && std::fs::read_dir(out)
+            .map_err(io_err(out))?
+            .next()
+            .is_some()
+    {
         return Err(Error::OutputExists(out.to_path_buf()));
     }
     let assets = SceneAssets::new(scene, cfg)?;
     let video = Video::open(&cfg.background, end - first)?;
-    let name = out.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "sequence".into());
-    let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = out
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "sequence".into());
+    let parent = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent).map_err(io_err(parent))?;
     let tmp = parent.join(format!(".{name}.partial"));
     if tmp.exists() {
@@ -426,7 +572,11 @@ pub fn render_sequence(sim_dir: &Path, out: &Path, cfg: &RenderConfig, progress:
         let bg = video.frame(k - first, poses.fps as f32)?;
         let t1 = Instant::now();
         let mesh = if cfg.liquid {
-            Some(surface::reconstruct(&frame.positions, spacing, &cfg.surface)?)
+            Some(surface::reconstruct(
+                &frame.positions,
+                spacing,
+                &cfg.surface,
+            )?)
         } else {
             None
         };
@@ -441,7 +591,11 @@ pub fn render_sequence(sim_dir: &Path, out: &Path, cfg: &RenderConfig, progress:
             liquid,
             bg,
             tris,
-            times: [(t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64(), (t3 - t2).as_secs_f64()],
+            times: [
+                (t1 - t0).as_secs_f64(),
+                (t2 - t1).as_secs_f64(),
+                (t3 - t2).as_secs_f64(),
+            ],
         })
     };
     let mut next = Some(prepare(first, &mut reader)?);
@@ -450,12 +604,21 @@ pub fn render_sequence(sim_dir: &Path, out: &Path, cfg: &RenderConfig, progress:
     while let Some(cur) = next.take() {
         let k = cur.k;
         let (prepared, (rendered, written)) = rayon::join(
-            || (k + 1 < end).then(|| prepare(k + 1, &mut reader)).transpose(),
+            || {
+                (k + 1 < end)
+                    .then(|| prepare(k + 1, &mut reader))
+                    .transpose()
+            },
             || {
                 rayon::join(
                     || {
                         let t3 = Instant::now();
-                        let plane = BackgroundPlane::behind(&camera, assets.scene.focus(), PLANE_BEHIND, cur.bg);
+                        let plane = BackgroundPlane::behind(
+                            &camera,
+                            assets.scene.focus(),
+                            PLANE_BEHIND,
+                            cur.bg,
+                        );
                         let world = assets.world(&poses.frames[k], cur.liquid, Some(plane));
                         let rgb = trace::render_rgb(&world, &camera, &samples);
                         let t4 = Instant::now();
@@ -469,7 +632,12 @@ pub fn render_sequence(sim_dir: &Path, out: &Path, cfg: &RenderConfig, progress:
                             times: [(t4 - t3).as_secs_f64(), (t5 - t4).as_secs_f64()],
                         }
                     },
-                    || pending.take().map(|r| write_rendered(&tmp, cfg, r)).transpose(),
+                    || {
+                        pending
+                            .take()
+                            .map(|r| write_rendered(&tmp, cfg, r))
+                            .transpose()
+                    },
                 )
             },
         );
@@ -559,18 +727,24 @@ pub fn write_frame(
     depth: Vec<u16>,
 ) -> Result<()> {
     let file = format!("{k:06}.png");
-    let (rp, lp, dp) = (dir.join("rgb").join(&file), dir.join("labels").join(&file), dir.join("depth").join(&file));
+    let (rp, lp, dp) = (
+        dir.join("rgb").join(&file),
+        dir.join("labels").join(&file),
+        dir.join("depth").join(&file),
+    );
     let (a, (b, c)) = rayon::join(
         || {
             let img: ImageBuffer<Rgb<u8>, Vec<u8>> =
-                ImageBuffer::from_raw(width, height, rgb.into_flattened()).expect("sized by the renderer");
+                ImageBuffer::from_raw(width, height, rgb.into_flattened())
+                    .expect("sized by the renderer");
             img.save(&rp).map_err(png_err(&rp))
         },
         || {
             rayon::join(
                 || {
                     let img: ImageBuffer<Rgba<u8>, Vec<u8>> =
-                        ImageBuffer::from_raw(width, height, labels.into_flattened()).expect("sized by the renderer");
+                        ImageBuffer::from_raw(width, height, labels.into_flattened())
+                            .expect("sized by the renderer");
                     img.save(&lp).map_err(png_err(&lp))
                 },
                 || {
@@ -589,11 +763,23 @@ fn make_preview(dir: &Path, first: usize, fps: f64) -> std::result::Result<(), S
     let out = dir.join("preview.mp4");
     let try_codec = |codec: &[&str]| {
         std::process::Command::new("ffmpeg")
-            .args(["-v", "error", "-nostdin", "-y", "-framerate", &fps.to_string()])
+            .args([
+                "-v",
+                "error",
+                "-nostdin",
+                "-y",
+                "-framerate",
+                &fps.to_string(),
+            ])
             .args(["-start_number", &first.to_string(), "-i"])
             .arg(dir.join("rgb").join("%06d.png"))
             .args(codec)
-            .args(["-pix_fmt", "yuv420p", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2"])
+            .args([
+                "-pix_fmt",
+                "yuv420p",
+                "-vf",
+                "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+            ])
             .arg(&out)
             .output()
     };
@@ -602,7 +788,10 @@ fn make_preview(dir: &Path, first: usize, fps: f64) -> std::result::Result<(), S
         Ok(o) if o.status.success() => Ok(()),
         Ok(_) => match try_codec(&["-c:v", "mpeg4", "-q:v", "3"]) {
             Ok(o) if o.status.success() => Ok(()),
-            Ok(o) => Err(format!("ffmpeg failed: {}", String::from_utf8_lossy(&o.stderr).trim())),
+            Ok(o) => Err(format!(
+                "ffmpeg failed: {}",
+                String::from_utf8_lossy(&o.stderr).trim()
+            )),
             Err(e) => Err(format!("ffmpeg not available ({e})")),
         },
     }

@@ -72,13 +72,20 @@ pub fn reconstruct(positions: &[Vec3], spacing: f32, cfg: &SurfaceConfig) -> Res
         spatial_decomposition: SpatialDecomposition::None,
         global_neighborhood_list: false,
     };
-    let pts: Vec<Vector3<f32>> = positions.iter().map(|p| Vector3::new(p.x, p.y, p.z)).collect();
+    let pts: Vec<Vector3<f32>> = positions
+        .iter()
+        .map(|p| Vector3::new(p.x, p.y, p.z))
+        .collect();
     let rec = splashsurf_lib::reconstruct_surface::<i64, f32>(&pts, &params)
         .map_err(|e| Error::Surface(e.to_string()))?;
     let mesh = &rec.mesh;
     let normals = mesh.vertex_normals();
     Ok(TriMesh {
-        positions: mesh.vertices.iter().map(|v| Vec3::new(v.x, v.y, v.z)).collect(),
+        positions: mesh
+            .vertices
+            .iter()
+            .map(|v| Vec3::new(v.x, v.y, v.z))
+            .collect(),
         normals: normals.iter().map(|n| Vec3::new(n.x, n.y, n.z)).collect(),
         triangles: mesh.triangles.iter().map(|t| t.map(|i| i as u32)).collect(),
     })
@@ -136,6 +143,9 @@ mod tests {
 
     #[test]
     fn no_particles_no_surface() {
-        assert!(reconstruct(&[], 0.004, &SurfaceConfig::default()).unwrap().triangles.is_empty());
+        assert!(reconstruct(&[], 0.004, &SurfaceConfig::default())
+            .unwrap()
+            .triangles
+            .is_empty());
     }
 }

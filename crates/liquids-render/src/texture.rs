@@ -62,24 +62,84 @@ const fn tex(name: &'static str, pattern: Pattern, specular: f32, shininess: f32
 
 /// The 7 source-container textures, `--cup-texture 0..6`.
 pub const CUP_TEXTURES: [Texture; 7] = [
-    tex("white-ceramic", Pattern::Plain(rgb(0.92, 0.91, 0.88)), 0.5, 80.0),
-    tex("red-glaze", Pattern::Plain(rgb(0.70, 0.08, 0.07)), 0.6, 120.0),
-    tex("blue-bands", Pattern::Bands(rgb(0.10, 0.22, 0.62), rgb(0.93, 0.93, 0.95), 0.012), 0.5, 80.0),
-    tex("checker", Pattern::Checker(rgb(0.08, 0.08, 0.08), rgb(0.95, 0.80, 0.10), 12, 0.015), 0.4, 60.0),
-    tex("polka-dots", Pattern::Dots(rgb(0.15, 0.55, 0.25), rgb(0.97, 0.97, 0.92), 0.012), 0.4, 60.0),
-    tex("marble", Pattern::Marble(rgb(0.85, 0.85, 0.83), rgb(0.25, 0.27, 0.30)), 0.7, 150.0),
-    tex("wood", Pattern::Wood(rgb(0.55, 0.35, 0.18), rgb(0.35, 0.20, 0.09)), 0.15, 20.0),
+    tex(
+        "white-ceramic",
+        Pattern::Plain(rgb(0.92, 0.91, 0.88)),
+        0.5,
+        80.0,
+    ),
+    tex(
+        "red-glaze",
+        Pattern::Plain(rgb(0.70, 0.08, 0.07)),
+        0.6,
+        120.0,
+    ),
+    tex(
+        "blue-bands",
+        Pattern::Bands(rgb(0.10, 0.22, 0.62), rgb(0.93, 0.93, 0.95), 0.012),
+        0.5,
+        80.0,
+    ),
+    tex(
+        "checker",
+        Pattern::Checker(rgb(0.08, 0.08, 0.08), rgb(0.95, 0.80, 0.10), 12, 0.015),
+        0.4,
+        60.0,
+    ),
+    tex(
+        "polka-dots",
+        Pattern::Dots(rgb(0.15, 0.55, 0.25), rgb(0.97, 0.97, 0.92), 0.012),
+        0.4,
+        60.0,
+    ),
+    tex(
+        "marble",
+        Pattern::Marble(rgb(0.85, 0.85, 0.83), rgb(0.25, 0.27, 0.30)),
+        0.7,
+        150.0,
+    ),
+    tex(
+        "wood",
+        Pattern::Wood(rgb(0.55, 0.35, 0.18), rgb(0.35, 0.20, 0.09)),
+        0.15,
+        20.0,
+    ),
 ];
 
 /// The 7 target-container textures, `--bowl-texture 0..6`.
 pub const BOWL_TEXTURES: [Texture; 7] = [
     tex("cream", Pattern::Plain(rgb(0.93, 0.88, 0.74)), 0.5, 80.0),
     tex("navy", Pattern::Plain(rgb(0.07, 0.10, 0.30)), 0.6, 120.0),
-    tex("green-bands", Pattern::Bands(rgb(0.20, 0.50, 0.20), rgb(0.90, 0.92, 0.80), 0.02), 0.4, 60.0),
-    tex("orange-checker", Pattern::Checker(rgb(0.95, 0.45, 0.05), rgb(0.98, 0.96, 0.90), 16, 0.02), 0.4, 60.0),
-    tex("speckled-stoneware", Pattern::Speckle(rgb(0.75, 0.68, 0.58), rgb(0.20, 0.15, 0.12)), 0.3, 40.0),
-    tex("purple-spiral", Pattern::Spiral(rgb(0.45, 0.12, 0.50), rgb(0.95, 0.90, 0.95), 8, 10.0), 0.5, 80.0),
-    tex("terracotta", Pattern::Marble(rgb(0.72, 0.33, 0.18), rgb(0.50, 0.20, 0.10)), 0.1, 15.0),
+    tex(
+        "green-bands",
+        Pattern::Bands(rgb(0.20, 0.50, 0.20), rgb(0.90, 0.92, 0.80), 0.02),
+        0.4,
+        60.0,
+    ),
+    tex(
+        "orange-checker",
+        Pattern::Checker(rgb(0.95, 0.45, 0.05), rgb(0.98, 0.96, 0.90), 16, 0.02),
+        0.4,
+        60.0,
+    ),
+    tex(
+        "speckled-stoneware",
+        Pattern::Speckle(rgb(0.75, 0.68, 0.58), rgb(0.20, 0.15, 0.12)),
+        0.3,
+        40.0,
+    ),
+    tex(
+        "purple-spiral",
+        Pattern::Spiral(rgb(0.45, 0.12, 0.50), rgb(0.95, 0.90, 0.95), 8, 10.0),
+        0.5,
+        80.0,
+    ),
+    tex(
+        "terracotta",
+        Pattern::Marble(rgb(0.72, 0.33, 0.18), rgb(0.50, 0.20, 0.10)),
+        0.1,
+        15.0,
+    ),
 ];
 
 /// The table top.
@@ -222,8 +282,10 @@ pub(crate) fn noise(p: Vec3) -> f32 {
 
 /// Three octaves of value noise, in `[0, 1)`.
 pub(crate) fn fbm(p: Vec3) -> f32 {
-    (0.5 * noise(p) + 0.3 * noise(p * 2.03 + Vec3::splat(17.0)) + 0.2 * noise(p * 4.01 + Vec3::splat(41.0)))
-        .clamp(0.0, 0.999)
+    (0.5 * noise(p)
+        + 0.3 * noise(p * 2.03 + Vec3::splat(17.0))
+        + 0.2 * noise(p * 4.01 + Vec3::splat(41.0)))
+    .clamp(0.0, 0.999)
 }
 
 #[cfg(test)]
@@ -235,7 +297,10 @@ mod tests {
         assert_eq!(find(Role::Cup, "3").unwrap().1.name, "checker");
         assert_eq!(find(Role::Bowl, "navy").unwrap().0, 1);
         let e = find(Role::Bowl, "7").unwrap_err().to_string();
-        assert!(e.contains("bowl texture") && e.contains("6 (terracotta)"), "{e}");
+        assert!(
+            e.contains("bowl texture") && e.contains("6 (terracotta)"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -249,7 +314,8 @@ mod tests {
                     let n = 2000;
                     for k in 0..n {
                         let a = k as f32 * 0.37;
-                        let p = Vec3::new(0.04 * a.cos(), 0.04 * a.sin(), 0.1 * k as f32 / n as f32);
+                        let p =
+                            Vec3::new(0.04 * a.cos(), 0.04 * a.sin(), 0.1 * k as f32 / n as f32);
                         m += t.at(p).albedo;
                     }
                     m / n as f32

@@ -105,7 +105,14 @@ impl Instance {
     }
 
     fn may_hit(&self, ray: &Ray, t_max: f32) -> bool {
-        ray_meets_box(ray.origin, safe_recip(ray.dir), self.min, self.max, ray.t_min, t_max)
+        ray_meets_box(
+            ray.origin,
+            safe_recip(ray.dir),
+            self.min,
+            self.max,
+            ray.t_min,
+            t_max,
+        )
     }
 
     /// Nearest hit (distance in world units: poses are rigid).
@@ -141,7 +148,7 @@ pub fn default_lights() -> Vec<PointLight> {
     vec![
         PointLight {
             position: Vec3::new(0.6, -0.9, 1.4),
-            intensity: Vec3::splat(3.0),
+            intensity: Vec3::splat(2.6),
         },
         PointLight {
             position: Vec3::new(-1.0, 0.8, 1.0),
@@ -194,11 +201,17 @@ impl BackgroundPlane {
             return None;
         }
         let q = ray.at(t) - self.centre;
-        let (x, y) = (q.dot(self.right) / self.half.0, q.dot(self.up) / self.half.1);
+        let (x, y) = (
+            q.dot(self.right) / self.half.0,
+            q.dot(self.up) / self.half.1,
+        );
         if x.abs() > 1.0 || y.abs() > 1.0 {
             return None;
         }
-        Some((t, self.image.sample(0.5 * (x + 1.0), 0.5 * (1.0 - y), false)))
+        Some((
+            t,
+            self.image.sample(0.5 * (x + 1.0), 0.5 * (1.0 - y), false),
+        ))
     }
 }
 
@@ -216,6 +229,19 @@ pub struct LiquidOptics {
 
 /// The generator's `normal` reflectivity, which this renderer makes physical.
 pub const REFLECTIVITY_NORMAL: f32 = 0.2;
+
+/// A soft highlight shoulder for lit surfaces: identity up to 0.8, then approaching 1, so
+/// brightly lit glaze does not clip flat.
+fn shoulder(c: Vec3) -> Vec3 {
+    let f = |x: f32| {
+        if x <= 0.8 {
+            x
+        } else {
+            0.8 + 0.2 * (1.0 - (-(x - 0.8) / 0.2).exp())
+        }
+    };
+    Vec3::new(f(c.x), f(c.y), f(c.z))
+}
 
 /// Branches whose weight falls below this are not traced (half an 8-bit step).
 const MIN_WEIGHT: f32 = 1.0 / 512.0;
@@ -256,7 +282,11 @@ impl World {
             }
             let t_max = best.as_ref().map_or(f32::INFINITY, |b| b.t);
             if let Some(hit) = inst.closest(ray, t_max) {
-                best = Some(SurfaceHit { t: hit.t, inst, hit });
+                best = Some(SurfaceHit {
+                    t: hit.t,
+                    inst,
+                    hit,
+                });
             }
         }
         best
@@ -268,7 +298,10 @@ impl World {
     }
 
     fn background(&self, ray: &Ray, t_max: f32) -> Option<Vec3> {
-        self.plane.as_ref().and_then(|p| p.hit(ray, t_max)).map(|h| h.1)
+        self.plane
+            .as_ref()
+            .and_then(|p| p.hit(ray, t_max))
+            .map(|h| h.1)
     }
 
     fn trace(&self, ray: &Ray, depth: u32, weight: f32) -> Vec3 {
@@ -306,9 +339,21 @@ impl World {
             .any(|i| i.occluded(&ray, dist))
     }
 
-    fn shade_opaque(&self, ray: &Ray, p: Vec3, ns: Vec3, ng: Vec3, inst: &Instance, tex: &Texture) -> Vec3 {
+    fn shade_opaque(
+        &self,
+        ray: &Ray,
+        p: Vec3,
+        ns: Vec3,
+        ng: Vec3,
+        inst: &Instance,
+        tex: &Texture,
+    ) -> Vec3 {
         // Face the viewer.
-        let (n, ng) = if ng.dot(ray.dir) > 0.0 { (-ns, -ng) } else { (ns, ng) };
+        let (n, ng) = if ng.dot(ray.dir) > 0.0 {
+            (-ns, -ng)
+        } else {
+            (ns, ng)
+        };
         let n = if n.dot(ray.dir) > 0.0 { ng } else { n };
         let s = tex.at(inst.pose.inverse_apply(p));
         let v = -ray.dir;
@@ -332,16 +377,32 @@ impl World {
         // A faint glaze reflection of the room (Schlick, 4 % at normal incidence).
         let cos_v = n.dot(v).clamp(0.0, 1.0);
         let glaze = s.specular * (0.04 + 0.96 * (1.0 - cos_v).powi(5));
-        s.albedo * diffuse * (1.0 - glaze) + spec + glaze * self.env.lookup(reflect(ray.dir, n))
+        shoulder(
+            s.albedo * diffuse * (1.0 - glaze)
+                + spec
+                + glaze * self.env.lookup(reflect(ray.dir, n)),
+        )
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn shade_liquid(&self, ray: &Ray, p: Vec3, ns: Vec3, ng: Vec3, depth: u32, weight: f32) -> Vec3 {
+    fn shade_liquid(
+        &self,
+        ray: &Ray,
+        p: Vec3,
+        ns: Vec3,
+        ng: Vec3,
+        depth: u32,
+        weight: f32,
+    ) -> Vec3 {
         let entering = ng.dot(ray.dir) < 0.0;
         let (ng, ns) = if entering { (ng, ns) } else { (-ng, -ns) };
         // The shading normal must face the incoming ray too.
         let n = if ns.dot(ray.dir) < 0.0 { ns } else { ng };
-        let (n_i, n_t) = if entering { (1.0, self.optics.ior) } else { (self.optics.ior, 1.0) };
+        let (n_i, n_t) = if entering {
+            (1.0, self.optics.ior)
+        } else {
+            (self.optics.ior, 1.0)
+        };
         let cos_i = -ray.dir.dot(n);
         let f = fresnel(cos_i, n_i, n_t);
         let refracted = refract(ray.dir, n, n_i / n_t);
@@ -379,7 +440,8 @@ impl World {
                 let d2 = to.length_squared();
                 let ldir = to / d2.sqrt();
                 let h = (ldir - ray.dir).normalize();
-                let lobe = n.dot(h).max(0.0).powf(SHININESS) * (SHININESS + 8.0) / (8.0 * std::f32::consts::PI);
+                let lobe = n.dot(h).max(0.0).powf(SHININESS) * (SHININESS + 8.0)
+                    / (8.0 * std::f32::consts::PI);
                 if lobe * f > 1e-3 && self.visible(p + ng * EPS, l.position) {
                     c += l.intensity / d2 * lobe * fresnel(h.dot(ldir), 1.0, self.optics.ior);
                 }
@@ -459,7 +521,9 @@ pub fn render_labels(world: &World, camera: &Camera) -> (Vec<[u8; 4]>, Vec<u16>)
                 let on = |k: usize| if d[k].is_finite() { 255 } else { 0 };
                 lrow[x] = [on(0), on(1), on(2), alpha_of(nearest.map(|n| n.1))];
                 drow[x] = nearest.map_or(0, |(t, _)| {
-                    (t * r.dir.dot(camera.forward) * 1000.0).round().clamp(1.0, 65535.0) as u16
+                    (t * r.dir.dot(camera.forward) * 1000.0)
+                        .round()
+                        .clamp(1.0, 65535.0) as u16
                 });
             }
         });

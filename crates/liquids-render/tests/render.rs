@@ -9,9 +9,11 @@ use liquids_render::background::{Environment, Image};
 use liquids_render::camera::{sample_pattern, Camera};
 use liquids_render::sequence::{render_sequence, RenderConfig};
 use liquids_render::texture::{BOWL_TEXTURES, CUP_TEXTURES};
-use liquids_render::trace::{render_labels, render_rgb, BackgroundPlane, Instance, LiquidOptics, Object, World};
+use liquids_render::trace::{
+    render_labels, render_rgb, BackgroundPlane, Instance, LiquidOptics, Object, World,
+};
 use liquids_render::{Bvh, Error, SurfaceConfig};
-use liquids_scene::{Container, ContainerKind, Pose, SceneConfig, TriMesh, Trajectory};
+use liquids_scene::{Container, ContainerKind, Pose, SceneConfig, Trajectory, TriMesh};
 use liquids_sim::{simulate, Preset, SimConfig};
 
 fn bvh(m: &TriMesh) -> Arc<Bvh> {
@@ -46,18 +48,38 @@ fn world(instances: Vec<Instance>, env: Arc<Environment>, ior: f32) -> World {
 fn cuboid(min: Vec3, max: Vec3) -> TriMesh {
     let mut m = TriMesh::default();
     let faces: [(Vec3, [Vec3; 4]); 6] = {
-        let c = |x: f32, y: f32, z: f32| Vec3::new(
-            if x > 0.0 { max.x } else { min.x },
-            if y > 0.0 { max.y } else { min.y },
-            if z > 0.0 { max.z } else { min.z },
-        );
+        let c = |x: f32, y: f32, z: f32| {
+            Vec3::new(
+                if x > 0.0 { max.x } else { min.x },
+                if y > 0.0 { max.y } else { min.y },
+                if z > 0.0 { max.z } else { min.z },
+            )
+        };
         [
-            (Vec3::Z, [c(0., 0., 1.), c(1., 0., 1.), c(1., 1., 1.), c(0., 1., 1.)]),
-            (-Vec3::Z, [c(0., 0., 0.), c(0., 1., 0.), c(1., 1., 0.), c(1., 0., 0.)]),
-            (Vec3::X, [c(1., 0., 0.), c(1., 1., 0.), c(1., 1., 1.), c(1., 0., 1.)]),
-            (-Vec3::X, [c(0., 0., 0.), c(0., 0., 1.), c(0., 1., 1.), c(0., 1., 0.)]),
-            (Vec3::Y, [c(0., 1., 0.), c(0., 1., 1.), c(1., 1., 1.), c(1., 1., 0.)]),
-            (-Vec3::Y, [c(0., 0., 0.), c(1., 0., 0.), c(1., 0., 1.), c(0., 0., 1.)]),
+            (
+                Vec3::Z,
+                [c(0., 0., 1.), c(1., 0., 1.), c(1., 1., 1.), c(0., 1., 1.)],
+            ),
+            (
+                -Vec3::Z,
+                [c(0., 0., 0.), c(0., 1., 0.), c(1., 1., 0.), c(1., 0., 0.)],
+            ),
+            (
+                Vec3::X,
+                [c(1., 0., 0.), c(1., 1., 0.), c(1., 1., 1.), c(1., 0., 1.)],
+            ),
+            (
+                -Vec3::X,
+                [c(0., 0., 0.), c(0., 0., 1.), c(0., 1., 1.), c(0., 1., 0.)],
+            ),
+            (
+                Vec3::Y,
+                [c(0., 1., 0.), c(0., 1., 1.), c(1., 1., 1.), c(1., 1., 0.)],
+            ),
+            (
+                -Vec3::Y,
+                [c(0., 0., 0.), c(1., 0., 0.), c(1., 0., 1.), c(0., 0., 1.)],
+            ),
         ]
     };
     for (n, q) in faces {
@@ -74,18 +96,43 @@ fn cuboid(min: Vec3, max: Vec3) -> TriMesh {
 fn sphere(centre: Vec3, r: f32, subdivisions: u32) -> TriMesh {
     let t = (1.0 + 5f32.sqrt()) / 2.0;
     let mut p: Vec<Vec3> = [
-        (-1., t, 0.), (1., t, 0.), (-1., -t, 0.), (1., -t, 0.),
-        (0., -1., t), (0., 1., t), (0., -1., -t), (0., 1., -t),
-        (t, 0., -1.), (t, 0., 1.), (-t, 0., -1.), (-t, 0., 1.),
+        (-1., t, 0.),
+        (1., t, 0.),
+        (-1., -t, 0.),
+        (1., -t, 0.),
+        (0., -1., t),
+        (0., 1., t),
+        (0., -1., -t),
+        (0., 1., -t),
+        (t, 0., -1.),
+        (t, 0., 1.),
+        (-t, 0., -1.),
+        (-t, 0., 1.),
     ]
     .iter()
     .map(|&(x, y, z)| Vec3::new(x, y, z).normalize())
     .collect();
     let mut tris: Vec<[u32; 3]> = vec![
-        [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11],
-        [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
-        [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
-        [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
+        [0, 11, 5],
+        [0, 5, 1],
+        [0, 1, 7],
+        [0, 7, 10],
+        [0, 10, 11],
+        [1, 5, 9],
+        [5, 11, 4],
+        [11, 10, 2],
+        [10, 7, 6],
+        [7, 1, 8],
+        [3, 9, 4],
+        [3, 4, 2],
+        [3, 2, 6],
+        [3, 6, 8],
+        [3, 8, 9],
+        [4, 9, 5],
+        [2, 4, 11],
+        [6, 2, 10],
+        [8, 6, 7],
+        [9, 8, 1],
     ];
     for _ in 0..subdivisions {
         let mut mid = std::collections::HashMap::new();
@@ -139,11 +186,27 @@ fn a_flat_liquid_layer_shifts_the_floor_pattern_by_the_snell_amount() {
     };
     let bands = BOWL_TEXTURES[2]; // green-bands, period 0.02 m
     let water = cuboid(Vec3::new(-0.5, -0.5, -0.01), Vec3::new(0.5, 0.5, h));
-    let cam = Camera::look_at(Vec3::new(0.0, -0.25, 0.25 + h), Vec3::new(0.0, 0.0, h), 30.0, 160, 120);
+    let cam = Camera::look_at(
+        Vec3::new(0.0, -0.25, 0.25 + h),
+        Vec3::new(0.0, 0.0, h),
+        30.0,
+        160,
+        120,
+    );
     let instances = |with_water: bool| {
-        let mut v = vec![Instance::new(Object::Table, bvh(&floor), floor_pose, Some(bands))];
+        let mut v = vec![Instance::new(
+            Object::Table,
+            bvh(&floor),
+            floor_pose,
+            Some(bands),
+        )];
         if with_water {
-            v.push(Instance::new(Object::Liquid, bvh(&water), Pose::IDENTITY, None));
+            v.push(Instance::new(
+                Object::Liquid,
+                bvh(&water),
+                Pose::IDENTITY,
+                None,
+            ));
         }
         v
     };
@@ -187,8 +250,14 @@ fn a_flat_liquid_layer_shifts_the_floor_pattern_by_the_snell_amount() {
         }
     }
     assert!(checked > 10_000, "{checked}");
-    assert_eq!(wrong, 0, "{wrong} of {checked} pixels disagree with Snell's law by > 0.5 px");
-    assert!(straight_wrong > checked / 5, "refraction made no difference: {straight_wrong}");
+    assert_eq!(
+        wrong, 0,
+        "{wrong} of {checked} pixels disagree with Snell's law by > 0.5 px"
+    );
+    assert!(
+        straight_wrong > checked / 5,
+        "refraction made no difference: {straight_wrong}"
+    );
 }
 
 #[test]
@@ -199,7 +268,12 @@ fn a_liquid_sphere_inverts_the_background_like_a_lens() {
     let ball = sphere(Vec3::ZERO, r, 5);
     let cam = Camera::look_at(Vec3::new(0.0, -0.5, 0.0), Vec3::ZERO, 30.0, 120, 120);
     let mut w = world(
-        vec![Instance::new(Object::Liquid, bvh(&ball), Pose::IDENTITY, None)],
+        vec![Instance::new(
+            Object::Liquid,
+            bvh(&ball),
+            Pose::IDENTITY,
+            None,
+        )],
         plain_env(Vec3::ZERO),
         1.33,
     );
@@ -209,7 +283,16 @@ fn a_liquid_sphere_inverts_the_background_like_a_lens() {
     let pixels = (0..hi)
         .flat_map(|y| (0..wi).map(move |_| if y < hi / 2 { Vec3::X } else { Vec3::Z }))
         .collect();
-    w.plane = Some(BackgroundPlane::behind(&cam, Vec3::ZERO, 1.0, Image { width: wi, height: hi, pixels }));
+    w.plane = Some(BackgroundPlane::behind(
+        &cam,
+        Vec3::ZERO,
+        1.0,
+        Image {
+            width: wi,
+            height: hi,
+            pixels,
+        },
+    ));
     let rgb = render_rgb(&w, &cam, &sample_pattern(1));
     let at = |x: f32, z: f32| {
         let (px, py, _) = cam.project(Vec3::new(x, -r, z)).unwrap();
@@ -233,18 +316,28 @@ fn a_spheres_label_covers_its_analytic_projected_disk() {
     let ball = sphere(Vec3::ZERO, r, 6);
     let cam = Camera::look_at(Vec3::new(0.0, -d, 0.0), Vec3::ZERO, 40.0, 400, 300);
     let w = world(
-        vec![Instance::new(Object::Liquid, bvh(&ball), Pose::IDENTITY, None)],
+        vec![Instance::new(
+            Object::Liquid,
+            bvh(&ball),
+            Pose::IDENTITY,
+            None,
+        )],
         plain_env(Vec3::ZERO),
         1.33,
     );
     let (labels, depth) = render_labels(&w, &cam);
     let covered = labels.iter().filter(|l| l[2] == 255).count() as f64;
-    assert!(labels.iter().all(|l| l[0] == 0 && l[1] == 0 && (l[3] == 255) == (l[2] == 255)));
+    assert!(labels
+        .iter()
+        .all(|l| l[0] == 0 && l[1] == 0 && (l[3] == 255) == (l[2] == 255)));
     // The silhouette of a sphere seen from a point is a circle of angular radius asin(r / d).
     let f_px = 150.0 / (20f64.to_radians().tan());
     let rad = f_px * ((r / d) as f64).asin().tan();
     let disk = std::f64::consts::PI * rad * rad;
-    assert!((covered - disk).abs() / disk < 0.01, "{covered} px vs {disk}");
+    assert!(
+        (covered - disk).abs() / disk < 0.01,
+        "{covered} px vs {disk}"
+    );
     // The nearest point of the ball is at depth d - r.
     let centre = depth[150 * 400 + 200] as f32;
     assert!((centre - 1000.0 * (d - r)).abs() <= 1.0, "{centre}");
@@ -259,28 +352,52 @@ fn cup_with_liquid() -> (TriMesh, TriMesh) {
     // seed_particles fills the source in its world pose at t = 0; bring them to the cup's frame.
     let pose = scene.source_pose(0.0);
     let local: Vec<Vec3> = pts.iter().map(|&p| pose.inverse_apply(p)).collect();
-    let liquid = liquids_render::surface::reconstruct(&local, 0.004, &SurfaceConfig::default()).unwrap();
+    let liquid =
+        liquids_render::surface::reconstruct(&local, 0.004, &SurfaceConfig::default()).unwrap();
     (cup.mesh(64), liquid)
 }
 
 #[test]
 fn liquid_inside_the_cup_seen_from_the_side_is_labelled_hidden() {
     let (cup, liquid) = cup_with_liquid();
-    let cam = Camera::look_at(Vec3::new(0.0, -0.4, 0.03), Vec3::new(0.0, 0.0, 0.03), 30.0, 200, 150);
+    let cam = Camera::look_at(
+        Vec3::new(0.0, -0.4, 0.03),
+        Vec3::new(0.0, 0.0, 0.03),
+        30.0,
+        200,
+        150,
+    );
     let w = world(
         vec![
-            Instance::new(Object::Cup, bvh(&cup), Pose::IDENTITY, Some(CUP_TEXTURES[0])),
+            Instance::new(
+                Object::Cup,
+                bvh(&cup),
+                Pose::IDENTITY,
+                Some(CUP_TEXTURES[0]),
+            ),
             Instance::new(Object::Liquid, bvh(&liquid), Pose::IDENTITY, None),
         ],
         plain_env(Vec3::ZERO),
         1.33,
     );
     let (labels, _) = render_labels(&w, &cam);
-    let hidden = labels.iter().filter(|l| l[2] == 255 && l[3] == 85 && l[0] == 255).count();
+    let hidden = labels
+        .iter()
+        .filter(|l| l[2] == 255 && l[3] == 85 && l[0] == 255)
+        .count();
     assert!(hidden > 1000, "{hidden}");
-    assert!(labels.iter().all(|l| l[3] != 255), "liquid visible through an opaque wall");
+    assert!(
+        labels.iter().all(|l| l[3] != 255),
+        "liquid visible through an opaque wall"
+    );
     // Looking down into the cup, the liquid is visible.
-    let top = Camera::look_at(Vec3::new(0.0, -0.2, 0.4), Vec3::new(0.0, 0.0, 0.03), 30.0, 200, 150);
+    let top = Camera::look_at(
+        Vec3::new(0.0, -0.2, 0.4),
+        Vec3::new(0.0, 0.0, 0.03),
+        30.0,
+        200,
+        150,
+    );
     let (labels, _) = render_labels(&w, &top);
     assert!(labels.iter().filter(|l| l[3] == 255).count() > 500);
 }
@@ -291,9 +408,20 @@ fn visible_label_and_colour_agree_at_the_edges() {
     // ray) a pixel differs from the green exactly where A says cup; at 4 spp every pixel that
     // differs is at most one pixel from an A = cup pixel and every A = cup pixel differs.
     let (cup, _) = cup_with_liquid();
-    let cam = Camera::look_at(Vec3::new(0.05, -0.35, 0.12), Vec3::new(0.0, 0.0, 0.04), 35.0, 160, 120);
+    let cam = Camera::look_at(
+        Vec3::new(0.05, -0.35, 0.12),
+        Vec3::new(0.0, 0.0, 0.04),
+        35.0,
+        160,
+        120,
+    );
     let w = world(
-        vec![Instance::new(Object::Cup, bvh(&cup), Pose::IDENTITY, Some(CUP_TEXTURES[0]))],
+        vec![Instance::new(
+            Object::Cup,
+            bvh(&cup),
+            Pose::IDENTITY,
+            Some(CUP_TEXTURES[0]),
+        )],
         plain_env(Vec3::Y),
         1.33,
     );
@@ -316,7 +444,11 @@ fn visible_label_and_colour_agree_at_the_edges() {
                 let near = (-1..=1).any(|dy| {
                     (-1..=1).any(|dx| {
                         let (u, v) = (x + dx, y + dy);
-                        u >= 0 && v >= 0 && u < wd && v < ht && labels[(v * wd + u) as usize][3] == 85
+                        u >= 0
+                            && v >= 0
+                            && u < wd
+                            && v < ht
+                            && labels[(v * wd + u) as usize][3] == 85
                     })
                 });
                 assert!(near, "colour without a label nearby at {x},{y}");
@@ -370,25 +502,54 @@ fn a_sequence_is_complete_deterministic_resumable_and_refuses_bad_input() {
         }
         assert!(!out.join(sub).join("000005.png").exists());
     }
-    let labels = image::open(out.join("labels/000002.png")).unwrap().to_rgba8();
+    let labels = image::open(out.join("labels/000002.png"))
+        .unwrap()
+        .to_rgba8();
     assert!(labels.pixels().all(|p| [0, 85, 170, 255].contains(&p[3])));
-    assert!(matches!(image::open(out.join("depth/000002.png")).unwrap(), image::DynamicImage::ImageLuma16(_)));
-    let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("meta.json")).unwrap()).unwrap();
+    assert!(matches!(
+        image::open(out.join("depth/000002.png")).unwrap(),
+        image::DynamicImage::ImageLuma16(_)
+    ));
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("meta.json")).unwrap()).unwrap();
     assert_eq!(meta["sim_id"], "cup-bowl-60-fast");
     assert_eq!(meta["config"]["view"], "s-level-mid");
     assert_eq!(meta["frames"], serde_json::json!([2, 5]));
 
     // Same bytes with one thread; a rerun with the same settings does nothing.
     let again = dir.path().join("again");
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-    pool.install(|| render_sequence(&sim, &again, &cfg, &mut |_, _| {})).unwrap();
-    for f in ["meta.json", "rgb/000003.png", "labels/000003.png", "depth/000003.png"] {
-        assert_eq!(std::fs::read(out.join(f)).unwrap(), std::fs::read(again.join(f)).unwrap(), "{f}");
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    pool.install(|| render_sequence(&sim, &again, &cfg, &mut |_, _| {}))
+        .unwrap();
+    for f in [
+        "meta.json",
+        "rgb/000003.png",
+        "labels/000003.png",
+        "depth/000003.png",
+    ] {
+        assert_eq!(
+            std::fs::read(out.join(f)).unwrap(),
+            std::fs::read(again.join(f)).unwrap(),
+            "{f}"
+        );
     }
-    assert!(render_sequence(&sim, &out, &cfg, &mut |_, _| {}).unwrap().skipped);
+    assert!(
+        render_sequence(&sim, &out, &cfg, &mut |_, _| {})
+            .unwrap()
+            .skipped
+    );
     // Different settings into a finished sequence: refused.
-    let other = RenderConfig { ior: 1.1, ..cfg.clone() };
-    assert!(matches!(render_sequence(&sim, &out, &other, &mut |_, _| {}), Err(Error::OutputExists(_))));
+    let other = RenderConfig {
+        ior: 1.1,
+        ..cfg.clone()
+    };
+    assert!(matches!(
+        render_sequence(&sim, &out, &other, &mut |_, _| {}),
+        Err(Error::OutputExists(_))
+    ));
     // A leftover partial directory is redone.
     let partial = dir.path().join(".fresh.partial");
     std::fs::create_dir_all(partial.join("rgb")).unwrap();
@@ -400,8 +561,19 @@ fn a_sequence_is_complete_deterministic_resumable_and_refuses_bad_input() {
     );
     // No liquid: no B label anywhere.
     let neg = dir.path().join("neg");
-    render_sequence(&sim, &neg, &RenderConfig { liquid: false, ..cfg.clone() }, &mut |_, _| {}).unwrap();
-    let l = image::open(neg.join("labels/000004.png")).unwrap().to_rgba8();
+    render_sequence(
+        &sim,
+        &neg,
+        &RenderConfig {
+            liquid: false,
+            ..cfg.clone()
+        },
+        &mut |_, _| {},
+    )
+    .unwrap();
+    let l = image::open(neg.join("labels/000004.png"))
+        .unwrap()
+        .to_rgba8();
     assert!(l.pixels().all(|p| p[2] == 0 && p[3] != 255));
 
     // Bad input: each error names the culprit and leaves no finished sequence.
@@ -417,11 +589,26 @@ fn a_sequence_is_complete_deterministic_resumable_and_refuses_bad_input() {
     let e = render_sequence(&corrupt, &dir.path().join("x2"), &cfg, &mut |_, _| {}).unwrap_err();
     assert!(format!("{e}").contains("corrupt"), "{e}");
     for bad in [
-        RenderConfig { width: 0, ..cfg.clone() },
-        RenderConfig { height: 9000, ..cfg.clone() },
-        RenderConfig { frames: Some([0, 99]), ..cfg.clone() },
-        RenderConfig { cup_texture: 7, ..cfg.clone() },
-        RenderConfig { ior: 0.5, ..cfg.clone() },
+        RenderConfig {
+            width: 0,
+            ..cfg.clone()
+        },
+        RenderConfig {
+            height: 9000,
+            ..cfg.clone()
+        },
+        RenderConfig {
+            frames: Some([0, 99]),
+            ..cfg.clone()
+        },
+        RenderConfig {
+            cup_texture: 7,
+            ..cfg.clone()
+        },
+        RenderConfig {
+            ior: 0.5,
+            ..cfg.clone()
+        },
     ] {
         let e = render_sequence(&sim, &dir.path().join("x3"), &bad, &mut |_, _| {}).unwrap_err();
         assert!(!format!("{e}").is_empty());

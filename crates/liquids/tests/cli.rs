@@ -161,22 +161,45 @@ fn render_writes_a_sequence_and_names_bad_input() {
         liquids(&args, None)
     };
     let o = render(
-        &["--view", "ne-down-far", "--background", "5", "--env", "7", "--cup-texture", "wood",
-          "--bowl-texture", "6", "--ior", "1.2", "--reflectivity", "none", "--frames", "3..5"],
+        &[
+            "--view",
+            "ne-down-far",
+            "--background",
+            "5",
+            "--env",
+            "7",
+            "--cup-texture",
+            "wood",
+            "--bowl-texture",
+            "6",
+            "--ior",
+            "1.2",
+            "--reflectivity",
+            "none",
+            "--frames",
+            "3..5",
+        ],
         &seq,
     );
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(seq.join("rgb/000003.png").exists() && seq.join("labels/000004.png").exists());
     assert!(!seq.join("rgb/000005.png").exists());
     let meta = std::fs::read_to_string(seq.join("meta.json")).unwrap();
-    assert!(meta.contains("\"ne-down-far\"") && meta.contains("\"wood\"") && meta.contains("terracotta"));
+    assert!(
+        meta.contains("\"ne-down-far\"")
+            && meta.contains("\"wood\"")
+            && meta.contains("terracotta")
+    );
     // Bad input: one clear error naming the value or file; nothing finished left behind.
     let cases: &[(&[&str], &str)] = &[
         (&["--view", "s-sideways-mid"], "s-sideways-mid"),
         (&["--size", "0x300"], "width"),
         (&["--size", "9000x300"], "8192"),
         (&["--cup-texture", "paisley"], "paisley"),
-        (&["--background", "/no/such/video.mp4"], "/no/such/video.mp4"),
+        (
+            &["--background", "/no/such/video.mp4"],
+            "/no/such/video.mp4",
+        ),
         (&["--env", "12"], "'12'"),
         (&["--reflectivity", "shiny"], "shiny"),
         (&["--frames", "40..50"], "frames"),
@@ -191,6 +214,19 @@ fn render_writes_a_sequence_and_names_bad_input() {
     let o = render(&[], &dir.path().join("nosim-out"));
     assert!(o.status.success());
     let missing = dir.path().join("missing-sim");
-    let o = liquids(&["render", "--sim", missing.to_str().unwrap(), "--out", dir.path().join("m").to_str().unwrap()], None);
-    assert!(!o.status.success() && stderr(&o).contains("missing-sim"), "{}", stderr(&o));
+    let o = liquids(
+        &[
+            "render",
+            "--sim",
+            missing.to_str().unwrap(),
+            "--out",
+            dir.path().join("m").to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(
+        !o.status.success() && stderr(&o).contains("missing-sim"),
+        "{}",
+        stderr(&o)
+    );
 }

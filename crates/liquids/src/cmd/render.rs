@@ -53,9 +53,14 @@ pub struct Args {
     /// Largest number of liquid interfaces a path meets.
     #[arg(long, default_value_t = 8)]
     max_depth: u32,
+    /// Instead of rendering, write the first frame's scene (meshes as PLY, panorama and
+    /// background as PNG, camera and lights as JSON) into this directory, for other renderers
+    /// or for inspection.
+    #[arg(long, value_name = "DIR")]
+    export_scene: Option<PathBuf>,
     /// The sequence directory to write.
-    #[arg(long)]
-    out: PathBuf,
+    #[arg(long, required_unless_present = "export_scene")]
+    out: Option<PathBuf>,
 }
 
 fn config(a: &Args) -> Result<RenderConfig> {
@@ -72,8 +77,12 @@ fn config(a: &Args) -> Result<RenderConfig> {
         view: a.view.parse::<View>().context("--view")?,
         background: Source::parse("background", &a.background).context("--background")?,
         env: Source::parse("environment panorama", &a.env).context("--env")?,
-        cup_texture: texture::find(Role::Cup, &a.cup_texture).context("--cup-texture")?.0,
-        bowl_texture: texture::find(Role::Bowl, &a.bowl_texture).context("--bowl-texture")?.0,
+        cup_texture: texture::find(Role::Cup, &a.cup_texture)
+            .context("--cup-texture")?
+            .0,
+        bowl_texture: texture::find(Role::Bowl, &a.bowl_texture)
+            .context("--bowl-texture")?
+            .0,
         ior: a.ior,
         reflectivity: parse_reflectivity(&a.reflectivity).context("--reflectivity")?,
         liquid: !a.no_liquid,
@@ -96,23 +105,40 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         cfg.frames = Some([first, n]);
     }
     cfg.validate().context("invalid render settings")?;
+    if let Some(dir) = &a.export_scene {
+        liquids_render::sequence::export_scene(&a.sim, &cfg, dir).with_context(|| {
+            format!(
+                "exporting the scene of {} into {}",
+                a.sim.display(),
+                dir.display()
+            )
+        })?;
+        println!("scene written to {}", dir.display());
+        return Ok(());
+    }
+    let Some(out) = a.out.as_deref() else {
+        anyhow::bail!("--out is required");
+    };
     let pb = bar(0, "frames", quiet);
     pb.set_prefix("render");
-    let report = render_sequence(&a.sim, &a.out, &cfg, &mut |done, total| {
+    let report = render_sequence(&a.sim, out, &cfg, &mut |done, total| {
         pb.set_length(total as u64);
         pb.set_position(done as u64);
     })
-    .with_context(|| format!("rendering {} into {}", a.sim.display(), a.out.display()))?;
+    .with_context(|| format!("rendering {} into {}", a.sim.display(), out.display()))?;
     pb.finish_and_clear();
     if report.skipped {
-        println!("{} is complete with these settings, skipping", a.out.display());
+        println!(
+            "{} is complete with these settings, skipping",
+            out.display()
+        );
         return Ok(());
     }
     let t = &report.timing;
     let per = |s: f64| 1e3 * s / t.frames.max(1) as f64;
     println!(
         "{}: {} frames {}x{} at {} spp in {:.1} s ({:.0} ms/frame: mesh {:.0}, bvh {:.0}, trace {:.0}, labels {:.0}, png {:.0}, input {:.0}; {:.0} liquid triangles/frame, {} threads)",
-        a.out.display(),
+        out.display(),
         t.frames,
         cfg.width,
         cfg.height,
