@@ -187,7 +187,7 @@ pub fn find(role: Role, key: &str) -> crate::Result<(usize, Texture)> {
 impl Texture {
     /// The surface at point `p` of the object's own frame (m).
     pub fn at(&self, p: Vec3) -> Surface {
-        let theta = p.y.atan2(p.x); // -pi..pi
+        let theta = || p.y.atan2(p.x); // -pi..pi, only for the patterns around the axis
         let albedo = match self.pattern {
             Pattern::Plain(a) => a * (0.96 + 0.04 * fbm(p * 60.0)),
             Pattern::Bands(a, b, period) => {
@@ -198,7 +198,7 @@ impl Texture {
                 }
             }
             Pattern::Checker(a, b, sectors, period) => {
-                let s = ((theta / std::f32::consts::TAU + 0.5) * sectors as f32).floor() as i32;
+                let s = ((theta() / std::f32::consts::TAU + 0.5) * sectors as f32).floor() as i32;
                 let z = (p.z / period).floor() as i32;
                 if (s + z).rem_euclid(2) == 0 {
                     a
@@ -221,12 +221,12 @@ impl Texture {
                 a.lerp(b, 1.0 - w)
             }
             Pattern::Wood(a, b) => {
-                let r = (p.y * p.y + p.z * p.z).sqrt() * 350.0 + 4.0 * fbm(p * 25.0);
+                let r = (p.y * p.y + p.z * p.z).sqrt() * 350.0 + 2.5 * noise(p * 25.0);
                 let ring = 0.5 + 0.5 * r.sin();
                 a.lerp(b, ring * ring)
             }
             Pattern::Spiral(a, b, stripes, turns) => {
-                let s = theta / std::f32::consts::TAU * stripes as f32 + p.z * turns;
+                let s = theta() / std::f32::consts::TAU * stripes as f32 + p.z * turns;
                 if s.rem_euclid(1.0) < 0.5 {
                     a
                 } else {
