@@ -716,6 +716,19 @@ fn png_err(path: &Path) -> impl FnOnce(image::ImageError) -> Error + '_ {
     }
 }
 
+fn save_png<P>(path: &Path, width: u32, height: u32, raw: Vec<P::Subpixel>) -> Result<()>
+where
+    P: image::Pixel + image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+{
+    let img: ImageBuffer<P, Vec<P::Subpixel>> = ImageBuffer::from_raw(width, height, raw)
+        .ok_or_else(|| Error::Image {
+            path: path.to_path_buf(),
+            what: format!("pixel buffer does not match {width}x{height}"),
+        })?;
+    img.save(path).map_err(png_err(path))
+}
+
 /// Encodes and writes the three PNGs of frame `k` (in parallel).
 pub fn write_frame(
     dir: &Path,
@@ -733,25 +746,11 @@ pub fn write_frame(
         dir.join("depth").join(&file),
     );
     let (a, (b, c)) = rayon::join(
-        || {
-            let img: ImageBuffer<Rgb<u8>, Vec<u8>> =
-                ImageBuffer::from_raw(width, height, rgb.into_flattened())
-                    .expect("sized by the renderer");
-            img.save(&rp).map_err(png_err(&rp))
-        },
+        || save_png::<Rgb<u8>>(&rp, width, height, rgb.into_flattened()),
         || {
             rayon::join(
-                || {
-                    let img: ImageBuffer<Rgba<u8>, Vec<u8>> =
-                        ImageBuffer::from_raw(width, height, labels.into_flattened())
-                            .expect("sized by the renderer");
-                    img.save(&lp).map_err(png_err(&lp))
-                },
-                || {
-                    let img: ImageBuffer<Luma<u16>, Vec<u16>> =
-                        ImageBuffer::from_raw(width, height, depth).expect("sized by the renderer");
-                    img.save(&dp).map_err(png_err(&dp))
-                },
+                || save_png::<Rgba<u8>>(&lp, width, height, labels.into_flattened()),
+                || save_png::<Luma<u16>>(&dp, width, height, depth),
             )
         },
     );
