@@ -197,9 +197,12 @@ pub struct SimReport {
     pub leaks: Leaks,
     /// Where the liquid ended.
     pub fractions: Fractions,
-    /// Wall-clock time of the simulation (s); not part of the reproducible output.
+    /// Wall-clock time of the simulation (s); not reproducible, so written to `timing.json`
+    /// rather than `sim.json`.
+    #[serde(skip)]
     pub wall_time_s: f64,
-    /// Rayon threads used.
+    /// Rayon threads used (in `timing.json`).
+    #[serde(skip)]
     pub threads: usize,
 }
 
@@ -258,11 +261,29 @@ pub struct PosesFile {
     pub frames: Vec<FramePoses>,
 }
 
-/// Reads `SIM_DIR/sim.json`.
+/// `timing.json` of a simulation: what is not reproducible.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SimTiming {
+    /// Wall-clock time of the simulation (s).
+    pub wall_time_s: f64,
+    /// Rayon threads used.
+    pub threads: usize,
+}
+
+/// Reads `SIM_DIR/sim.json` (and the wall time from `timing.json` when present).
 pub fn read_meta(dir: &Path) -> Result<SimMeta> {
     let path = dir.join("sim.json");
     let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
-    serde_json::from_str(&text).map_err(|source| Error::Json { path, source })
+    let mut meta: SimMeta =
+        serde_json::from_str(&text).map_err(|source| Error::Json { path, source })?;
+    if let Some(t) = std::fs::read_to_string(dir.join("timing.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<SimTiming>(&t).ok())
+    {
+        meta.quality.wall_time_s = t.wall_time_s;
+        meta.quality.threads = t.threads;
+    }
+    Ok(meta)
 }
 
 /// Reads `SIM_DIR/poses.json`.
@@ -538,6 +559,16 @@ fn run(
         },
         quality: report.clone(),
     };
+    let timing_path = dir.join("timing.json");
+    let timing = SimTiming {
+        wall_time_s: report.wall_time_s,
+        threads: report.threads,
+    };
+    let json = serde_json::to_vec_pretty(&timing).map_err(|source| Error::Json {
+        path: timing_path.clone(),
+        source,
+    })?;
+    write_atomic(&timing_path, &json)?;
     let meta_path = dir.join("sim.json");
     let json = serde_json::to_vec_pretty(&meta).map_err(|source| Error::Json {
         path: meta_path.clone(),

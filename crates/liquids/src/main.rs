@@ -5,7 +5,7 @@ use clap::{Parser, Subcommand};
 mod cmd;
 mod progress;
 
-/// Teach machines to see liquids: simulate pouring, render it, validate the solver.
+/// Teach machines to see liquids: simulate pouring, render it, make datasets, validate the solver.
 #[derive(Parser)]
 #[command(name = "liquids", version, about)]
 struct Cli {
@@ -22,6 +22,10 @@ enum Command {
     Simulate(cmd::simulate::Args),
     /// Render a simulation as RGB, label and depth images.
     Render(cmd::render::Args),
+    /// Generate a dataset (simulations and renders), whole or one shard of it.
+    Generate(cmd::generate::Args),
+    /// Verify, repair or describe a dataset.
+    Dataset(cmd::dataset::Args),
     /// Validate the liquid solver against experiments.
     Validate(cmd::validate::Args),
 }
@@ -31,6 +35,8 @@ fn main() {
     let result = match cli.command {
         Command::Simulate(a) => cmd::simulate::run(a, cli.quiet),
         Command::Render(a) => cmd::render::run(a, cli.quiet),
+        Command::Generate(a) => cmd::generate::run(a, cli.quiet),
+        Command::Dataset(a) => cmd::dataset::run(a, cli.quiet),
         Command::Validate(a) => cmd::validate::run(a, cli.quiet),
     };
     if let Err(e) = result {

@@ -230,3 +230,164 @@ fn render_writes_a_sequence_and_names_bad_input() {
         stderr(&o)
     );
 }
+
+/// The tiny dataset of `liquids-data`'s tests, as a TOML file.
+fn tiny_toml(dir: &Path) -> std::path::PathBuf {
+    let mut c = liquids_data::DatasetConfig::preset("quick").unwrap();
+    c.name = "tiny".into();
+    c.scenes = vec![
+        "cup-bowl-90-fast".into(),
+        "mug-bowl-90-fast".into(),
+        "cup-dog-dish-90-fast".into(),
+    ];
+    c.sim_spacing = Some(0.008);
+    c.sim_seconds = 0.5;
+    c.sequences = 6;
+    c.frames = [4, 12];
+    c.width = 64;
+    c.height = 48;
+    c.spp = 1;
+    let p = dir.join("tiny.toml");
+    std::fs::write(&p, c.to_toml_documented()).unwrap();
+    p
+}
+
+/// Every file under `root` except the non-reproducible `timing.json`, with its bytes.
+fn tree(root: &Path) -> std::collections::BTreeMap<std::path::PathBuf, Vec<u8>> {
+    fn walk(
+        root: &Path,
+        dir: &Path,
+        out: &mut std::collections::BTreeMap<std::path::PathBuf, Vec<u8>>,
+    ) {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else if p.file_name().unwrap() != "timing.json" {
+                out.insert(
+                    p.strip_prefix(root).unwrap().to_path_buf(),
+                    std::fs::read(&p).unwrap(),
+                );
+            }
+        }
+    }
+    let mut m = std::collections::BTreeMap::new();
+    walk(root, root, &mut m);
+    m
+}
+
+fn generate_cmd(toml: &Path, out: &Path, extra: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_liquids"));
+    c.args([
+        "--quiet",
+        "generate",
+        "--preset",
+        toml.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .args(extra);
+    c
+}
+
+#[test]
+fn shard_processes_and_a_killed_run_give_the_same_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    let toml = tiny_toml(dir.path());
+    let whole = dir.path().join("whole");
+    let o = generate_cmd(&toml, &whole, &[]).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = liquids(&["dataset", "verify", whole.to_str().unwrap()], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let reference = tree(&whole);
+
+    // Three shard processes at once per phase (sims, then renders), one with its shard from
+    // Slurm's variables and one from a Kubernetes Indexed Job's.
+    let sharded = dir.path().join("sharded");
+    for phase in ["sims", "renders"] {
+        let mut a = generate_cmd(&toml, &sharded, &["--phase", phase, "--shard", "0/3"]);
+        let mut b = generate_cmd(&toml, &sharded, &["--phase", phase]);
+        b.env("SLURM_ARRAY_TASK_ID", "2")
+            .env("SLURM_ARRAY_TASK_COUNT", "3")
+            .env("SLURM_ARRAY_TASK_MIN", "1");
+        let mut c = generate_cmd(&toml, &sharded, &["--phase", phase]);
+        c.env("JOB_COMPLETION_INDEX", "2")
+            .env("LIQUIDS_SHARDS", "3");
+        let children: Vec<_> = [a.spawn(), b.spawn(), c.spawn()]
+            .into_iter()
+            .map(|c| c.unwrap())
+            .collect();
+        for ch in children {
+            let o = ch.wait_with_output().unwrap();
+            assert!(o.status.success(), "{phase}: {}", stderr(&o));
+        }
+    }
+    assert_eq!(
+        tree(&sharded),
+        reference,
+        "sharded run differs from the unsharded one"
+    );
+
+    // Kill -9 at moments spread over the run, then finish: same bytes, verify passes.
+    let killed = dir.path().join("killed");
+    let seed = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .subsec_nanos() as u64;
+    let mut interrupted = 0;
+    for round in 0..3u64 {
+        let mut child = generate_cmd(&toml, &killed, &[]).spawn().unwrap();
+        let ms = 150
+            + (seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(round * 1442695040888963407)
+                >> 33)
+                % 900;
+        std::thread::sleep(std::time::Duration::from_millis(ms));
+        if child.try_wait().unwrap().is_none() {
+            interrupted += 1;
+        }
+        let _ = child.kill(); // SIGKILL
+        let _ = child.wait();
+    }
+    assert!(interrupted > 0, "no run was still going when killed");
+    let o = generate_cmd(&toml, &killed, &[]).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = liquids(&["dataset", "verify", killed.to_str().unwrap()], None);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    let got = tree(&killed);
+    let partial: Vec<_> = got
+        .keys()
+        .filter(|p| p.to_string_lossy().contains(".partial"))
+        .collect();
+    // Leftover partial directories of a killed run are redone, never left in the dataset.
+    assert!(partial.is_empty(), "{partial:?}");
+    assert_eq!(got, reference, "a killed and resumed run differs");
+
+    // verify reports a broken frame and fails; --repair fixes it.
+    let victim = whole.join("sequences/s000002/depth/000007.png");
+    std::fs::write(&victim, b"not a png").unwrap();
+    let o = liquids(&["dataset", "verify", whole.to_str().unwrap()], None);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stdout).contains("s000002/depth/000007.png"));
+    let o = liquids(
+        &["dataset", "verify", "--repair", whole.to_str().unwrap()],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(tree(&whole), reference);
+    let o = liquids(&["dataset", "stats", whole.to_str().unwrap()], None);
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("6 sequences"));
+
+    // Bad shard specs.
+    for bad in ["3/2", "0/0", "a/b"] {
+        let o = generate_cmd(&toml, &dir.path().join("bad"), &["--shard", bad])
+            .output()
+            .unwrap();
+        assert!(
+            !o.status.success() && stderr(&o).contains(bad),
+            "{bad}: {}",
+            stderr(&o)
+        );
+    }
+}

@@ -1,5 +1,7 @@
 //! One module per subcommand.
 
+pub mod dataset;
+pub mod generate;
 pub mod render;
 pub mod simulate;
 pub mod validate;

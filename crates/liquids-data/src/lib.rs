@@ -1,0 +1,103 @@
+//! Datasets for `liquids`: presets and TOML configurations, the deterministic plan of
+//! simulations and sequences (`dataset.json`), sharded and resumable generation,
+//! verification and statistics, the experiment splits, and readers for training.
+//!
+//! Layout (readable with PIL and json alone):
+//!
+//! ```text
+//! DATASET/dataset.json              format, config (seed, sizes, grid), sims, sequences + splits
+//! DATASET/sims/<sim-id>/            liquids simulate output (sim.json, poses.json, particles.lqp)
+//! DATASET/sequences/<seq-id>/       liquids render output (meta.json, rgb/, labels/, depth/)
+//! ```
+
+pub mod config;
+pub mod generate;
+pub mod plan;
+pub mod reader;
+pub mod verify;
+
+pub use config::DatasetConfig;
+pub use generate::{generate, Event, Phase, Shard, Summary};
+pub use plan::{plan, DatasetJson, Experiment, Part, SequenceEntry};
+pub use reader::{Dataset, FrameDataset, Input, Loader, RunDataset, Sample, Target};
+
+/// The version of this code, written into every `dataset.json`.
+pub const CODE_VERSION: &str = concat!("liquids-data ", env!("CARGO_PKG_VERSION"));
+
+/// Errors of dataset handling.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A name that is not one of the valid ones.
+    #[error("unknown {what} '{given}' (valid: {valid})")]
+    UnknownName {
+        /// What kind of name it was.
+        what: &'static str,
+        /// The name given.
+        given: String,
+        /// The valid names.
+        valid: String,
+    },
+    /// A value out of range.
+    #[error("{name} = {value}: {why}")]
+    BadValue {
+        /// The setting.
+        name: &'static str,
+        /// Its value.
+        value: String,
+        /// What is allowed.
+        why: String,
+    },
+    /// An I/O error on a path.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or directory.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file that is not what it should be.
+    #[error("{path}: {what}")]
+    Format {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong.
+        what: String,
+    },
+    /// An image that does not decode.
+    #[error("{path}: {what}")]
+    Image {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        what: String,
+    },
+    /// A simulation failed.
+    #[error("simulation {path}: {source}")]
+    Sim {
+        /// The simulation directory.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        #[source]
+        source: liquids_sim::Error,
+    },
+    /// A render failed.
+    #[error(transparent)]
+    Render(#[from] liquids_render::Error),
+    /// A scene error (bad names).
+    #[error(transparent)]
+    Scene(#[from] liquids_scene::Error),
+    /// The output directory holds a different dataset.
+    #[error("{0} already holds a different dataset; remove it or choose another --out")]
+    OutputExists(std::path::PathBuf),
+}
+
+/// Result with this crate's [`Error`].
+pub type Result<T> = std::result::Result<T, Error>;
+
+pub(crate) fn io_err(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
+    move |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}

@@ -1,0 +1,274 @@
+//! Checking a dataset (`liquids dataset verify`), repairing it, and its statistics
+//! (`liquids dataset stats`).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use liquids_render::RenderMeta;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::generate::{sequence_dir, sim_dir};
+use crate::plan::{read_dataset_json, DatasetJson, SequenceEntry};
+use crate::{Error, Result};
+
+/// One problem found, with the file or directory it is in.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Problem {
+    /// The file or directory.
+    pub path: PathBuf,
+    /// What is wrong.
+    pub what: String,
+    /// The sequence it belongs to (absent: a simulation or the dataset).
+    pub sequence: Option<String>,
+    /// The simulation it belongs to.
+    pub sim: Option<String>,
+}
+
+/// Checks every simulation and sequence of the dataset at `root`; an unreadable
+/// `dataset.json` is an error, everything else is reported as problems.
+pub fn verify(root: &Path) -> Result<(DatasetJson, Vec<Problem>)> {
+    let d = read_dataset_json(root)?;
+    let mut problems: Vec<Problem> = d
+        .sims
+        .par_iter()
+        .filter_map(|s| {
+            let dir = sim_dir(root, &s.id);
+            let bad = |what: String| Problem {
+                path: dir.clone(),
+                what,
+                sequence: None,
+                sim: Some(s.id.clone()),
+            };
+            if !dir.exists() {
+                return Some(bad("simulation missing".into()));
+            }
+            match liquids_sim::pour::is_done(&dir, &s.config) {
+                Ok(true) => None,
+                Ok(false) => Some(bad("simulation missing".into())),
+                Err(e) => Some(bad(format!(
+                    "not the planned simulation or unreadable: {e}"
+                ))),
+            }
+        })
+        .collect();
+    let per_seq: Vec<Vec<Problem>> = d
+        .sequences
+        .par_iter()
+        .map(|s| check_sequence(root, &d, s))
+        .collect();
+    problems.extend(per_seq.into_iter().flatten());
+    Ok((d, problems))
+}
+
+fn check_sequence(root: &Path, d: &DatasetJson, s: &SequenceEntry) -> Vec<Problem> {
+    let dir = sequence_dir(root, &s.id);
+    let mut out = Vec::new();
+    let mut bad = |path: PathBuf, what: String| {
+        out.push(Problem {
+            path,
+            what,
+            sequence: Some(s.id.clone()),
+            sim: Some(s.sim.clone()),
+        })
+    };
+    let meta_path = dir.join("meta.json");
+    if !dir.exists() {
+        bad(dir.clone(), "sequence missing".into());
+        return out;
+    }
+    let meta: RenderMeta = match std::fs::read_to_string(&meta_path)
+        .map_err(|e| e.to_string())
+        .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()))
+    {
+        Ok(m) => m,
+        Err(e) => {
+            bad(meta_path, format!("unreadable meta.json: {e}"));
+            return out;
+        }
+    };
+    let want = s.render_config(&d.config);
+    if meta.config != want || meta.sim_id != s.sim {
+        bad(
+            meta_path.clone(),
+            "meta.json does not match the dataset's plan for this sequence".into(),
+        );
+    }
+    let (w, h) = (d.config.width, d.config.height);
+    for k in d.config.frames[0]..d.config.frames[1] {
+        let file = format!("{k:06}.png");
+        for sub in ["rgb", "labels", "depth"] {
+            let p = dir.join(sub).join(&file);
+            if !p.exists() {
+                bad(p, "frame missing".into());
+                continue;
+            }
+            let img = match image::open(&p) {
+                Ok(i) => i,
+                Err(e) => {
+                    bad(p, format!("does not decode: {e}"));
+                    continue;
+                }
+            };
+            if (img.width(), img.height()) != (w, h) {
+                bad(
+                    p.clone(),
+                    format!(
+                        "is {}x{}, the dataset is {w}x{h}",
+                        img.width(),
+                        img.height()
+                    ),
+                );
+            }
+            let kind_ok = match sub {
+                "rgb" => matches!(img, image::DynamicImage::ImageRgb8(_)),
+                "labels" => matches!(img, image::DynamicImage::ImageRgba8(_)),
+                _ => matches!(img, image::DynamicImage::ImageLuma16(_)),
+            };
+            if !kind_ok {
+                bad(p.clone(), format!("wrong pixel type {:?}", img.color()));
+                continue;
+            }
+            if let image::DynamicImage::ImageRgba8(l) = &img {
+                let odd = l.pixels().find(|px| {
+                    px.0[..3].iter().any(|&v| v != 0 && v != 255)
+                        || ![0, 85, 170, 255].contains(&px.0[3])
+                        || (!s.liquid && (px.0[2] != 0 || px.0[3] == 255))
+                        // The visible object is among those present.
+                        || (px.0[3] == 85 && px.0[0] != 255)
+                        || (px.0[3] == 170 && px.0[1] != 255)
+                        || (px.0[3] == 255 && px.0[2] != 255)
+                });
+                if let Some(px) = odd {
+                    bad(p.clone(), format!("label value {:?} is not allowed", px.0));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Removes the broken sequences and simulations found by [`verify`] so that [`generate`]
+/// (called by the CLI right after) redoes exactly those. Returns what was removed.
+///
+/// [`generate`]: crate::generate::generate
+pub fn remove_broken(root: &Path, problems: &[Problem]) -> Result<Vec<PathBuf>> {
+    let mut dirs: Vec<PathBuf> = Vec::new();
+    for p in problems {
+        let dir = match (&p.sequence, &p.sim) {
+            (Some(seq), _) => sequence_dir(root, seq),
+            (None, Some(sim)) => sim_dir(root, sim),
+            _ => continue,
+        };
+        if !dirs.contains(&dir) {
+            dirs.push(dir);
+        }
+    }
+    for d in &dirs {
+        if d.exists() {
+            std::fs::remove_dir_all(d).map_err(crate::io_err(d))?;
+        }
+    }
+    Ok(dirs)
+}
+
+/// Dataset statistics.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Stats {
+    /// Sequences.
+    pub sequences: usize,
+    /// Sequences present on disk.
+    pub sequences_present: usize,
+    /// Frames (planned).
+    pub frames: u64,
+    /// Sequences per value of each variable: variable -> value -> count.
+    pub per_variable: BTreeMap<String, BTreeMap<String, usize>>,
+    /// Share of labelled pixels where liquid is visible (A = 255), over the present frames.
+    pub visible_liquid_fraction: f64,
+    /// Share of labelled pixels with liquid at all, visible or hidden (B = 255).
+    pub all_liquid_fraction: f64,
+    /// Bytes on disk under the dataset.
+    pub bytes: u64,
+}
+
+/// Computes [`Stats`] (reads every label image).
+pub fn stats(root: &Path) -> Result<Stats> {
+    let d = read_dataset_json(root)?;
+    let mut st = Stats {
+        sequences: d.sequences.len(),
+        frames: (d.sequences.len() * (d.config.frames[1] - d.config.frames[0])) as u64,
+        ..Default::default()
+    };
+    for s in &d.sequences {
+        let mut add = |var: &str, val: String| {
+            *st.per_variable
+                .entry(var.into())
+                .or_default()
+                .entry(val)
+                .or_default() += 1;
+        };
+        add("sim", s.sim.clone());
+        add("view", s.view.to_string());
+        add("azimuth", s.view.azimuth.to_string());
+        add("elevation", s.view.elevation.to_string());
+        add("distance", s.view.distance.to_string());
+        add("background", s.background.to_string());
+        add("env", s.env.to_string());
+        add("cup_texture", s.cup_texture.to_string());
+        add("bowl_texture", s.bowl_texture.to_string());
+        add("ior", s.ior.to_string());
+        add("reflectivity", s.reflectivity.to_string());
+        add("liquid", s.liquid.to_string());
+    }
+    let counts: Vec<Result<(u64, u64, u64, bool)>> = d
+        .sequences
+        .par_iter()
+        .map(|s| {
+            let dir = sequence_dir(root, &s.id);
+            if !dir.join("meta.json").exists() {
+                return Ok((0, 0, 0, false));
+            }
+            let (mut vis, mut all, mut px) = (0u64, 0u64, 0u64);
+            for k in d.config.frames[0]..d.config.frames[1] {
+                let p = dir.join("labels").join(format!("{k:06}.png"));
+                let img = image::open(&p)
+                    .map_err(|e| Error::Image {
+                        path: p.clone(),
+                        what: e.to_string(),
+                    })?
+                    .to_rgba8();
+                for q in img.pixels() {
+                    vis += (q[3] == 255) as u64;
+                    all += (q[2] == 255) as u64;
+                }
+                px += (img.width() * img.height()) as u64;
+            }
+            Ok((vis, all, px, true))
+        })
+        .collect();
+    let (mut vis, mut all, mut px) = (0u64, 0u64, 0u64);
+    for c in counts {
+        let (v, a, p, present) = c?;
+        vis += v;
+        all += a;
+        px += p;
+        st.sequences_present += present as usize;
+    }
+    st.visible_liquid_fraction = vis as f64 / px.max(1) as f64;
+    st.all_liquid_fraction = all as f64 / px.max(1) as f64;
+    st.bytes = dir_bytes(root);
+    Ok(st)
+}
+
+fn dir_bytes(p: &Path) -> u64 {
+    let Ok(rd) = std::fs::read_dir(p) else {
+        return 0;
+    };
+    rd.filter_map(|e| e.ok())
+        .map(|e| match e.file_type() {
+            Ok(t) if t.is_dir() => dir_bytes(&e.path()),
+            Ok(_) => e.metadata().map(|m| m.len()).unwrap_or(0),
+            Err(_) => 0,
+        })
+        .sum()
+}
