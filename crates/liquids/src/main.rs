@@ -26,6 +26,8 @@ enum Command {
     Generate(cmd::generate::Args),
     /// Verify, repair or describe a dataset.
     Dataset(cmd::dataset::Args),
+    /// Throughput measurements (not tests).
+    Bench(cmd::bench::Args),
     /// Validate the liquid solver against experiments.
     Validate(cmd::validate::Args),
 }
@@ -37,6 +39,7 @@ fn main() {
         Command::Render(a) => cmd::render::run(a, cli.quiet),
         Command::Generate(a) => cmd::generate::run(a, cli.quiet),
         Command::Dataset(a) => cmd::dataset::run(a, cli.quiet),
+        Command::Bench(a) => cmd::bench::run(a, cli.quiet),
         Command::Validate(a) => cmd::validate::run(a, cli.quiet),
     };
     if let Err(e) = result {
