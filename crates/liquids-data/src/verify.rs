@@ -272,3 +272,23 @@ fn dir_bytes(p: &Path) -> u64 {
         })
         .sum()
 }
+
+/// Every file under `root` except the non-reproducible `timing.json` files, with its bytes,
+/// keyed by its path relative to `root`: two runs of the same configuration give equal maps.
+pub fn reproducible_files(root: &Path) -> Result<BTreeMap<PathBuf, Vec<u8>>> {
+    fn walk(root: &Path, dir: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) -> Result<()> {
+        for e in std::fs::read_dir(dir).map_err(crate::io_err(dir))? {
+            let p = e.map_err(crate::io_err(dir))?.path();
+            if p.is_dir() {
+                walk(root, &p, out)?;
+            } else if p.file_name().is_some_and(|n| n != "timing.json") {
+                let bytes = std::fs::read(&p).map_err(crate::io_err(&p))?;
+                out.insert(p.strip_prefix(root).unwrap_or(&p).to_path_buf(), bytes);
+            }
+        }
+        Ok(())
+    }
+    let mut m = BTreeMap::new();
+    walk(root, root, &mut m)?;
+    Ok(m)
+}

@@ -1,8 +1,7 @@
 //! Integration tests of datasets at a tiny size: generation, sharding, verification, repair
 //! and the training readers.
 
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use liquids_data::reader::{Dataset, FrameDataset, Input, RunDataset, Target};
 use liquids_data::verify::{remove_broken, stats, verify};
@@ -30,24 +29,8 @@ pub fn tiny() -> DatasetConfig {
     c
 }
 
-/// Every file under `root` except the non-reproducible `timing.json`, with its bytes.
-pub fn tree(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    fn walk(root: &Path, dir: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
-        for e in std::fs::read_dir(dir).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                walk(root, &p, out);
-            } else if p.file_name().unwrap() != "timing.json" {
-                out.insert(
-                    p.strip_prefix(root).unwrap().to_path_buf(),
-                    std::fs::read(&p).unwrap(),
-                );
-            }
-        }
-    }
-    let mut m = BTreeMap::new();
-    walk(root, root, &mut m);
-    m
+fn tree(root: &Path) -> std::collections::BTreeMap<std::path::PathBuf, Vec<u8>> {
+    liquids_data::verify::reproducible_files(root).unwrap()
 }
 
 #[test]

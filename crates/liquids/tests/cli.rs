@@ -252,28 +252,8 @@ fn tiny_toml(dir: &Path) -> std::path::PathBuf {
     p
 }
 
-/// Every file under `root` except the non-reproducible `timing.json`, with its bytes.
 fn tree(root: &Path) -> std::collections::BTreeMap<std::path::PathBuf, Vec<u8>> {
-    fn walk(
-        root: &Path,
-        dir: &Path,
-        out: &mut std::collections::BTreeMap<std::path::PathBuf, Vec<u8>>,
-    ) {
-        for e in std::fs::read_dir(dir).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                walk(root, &p, out);
-            } else if p.file_name().unwrap() != "timing.json" {
-                out.insert(
-                    p.strip_prefix(root).unwrap().to_path_buf(),
-                    std::fs::read(&p).unwrap(),
-                );
-            }
-        }
-    }
-    let mut m = std::collections::BTreeMap::new();
-    walk(root, root, &mut m);
-    m
+    liquids_data::verify::reproducible_files(root).unwrap()
 }
 
 fn generate_cmd(toml: &Path, out: &Path, extra: &[&str]) -> Command {

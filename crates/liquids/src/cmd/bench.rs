@@ -30,17 +30,42 @@ enum Command {
 
 pub fn run(a: Args, _quiet: bool) -> Result<()> {
     match a.command {
-        Command::Read { dataset, workers, items } => {
-            let ds = Dataset::open(&dataset).with_context(|| format!("opening {}", dataset.display()))?;
+        Command::Read {
+            dataset,
+            workers,
+            items,
+        } => {
+            let ds = Dataset::open(&dataset)
+                .with_context(|| format!("opening {}", dataset.display()))?;
             let all: Vec<_> = ds.json().sequences.iter().collect();
             let (w, h) = (ds.json().config.width, ds.json().config.height);
-            println!("{}: {} sequences, {w}x{h}, {workers} workers", dataset.display(), all.len());
+            println!(
+                "{}: {} sequences, {w}x{h}, {workers} workers",
+                dataset.display(),
+                all.len()
+            );
             let cases: Vec<(&str, FrameDataset)> = vec![
-                ("frames, RGB + detection target", FrameDataset::new(&ds, &all, Input::Rgb, Target::Detection, None, 0)),
-                ("160x160 crops near liquid", FrameDataset::new(&ds, &all, Input::Rgb, Target::Detection, Some(160), 0)),
+                (
+                    "frames, RGB + detection target",
+                    FrameDataset::new(&ds, &all, Input::Rgb, Target::Detection, None, 0),
+                ),
+                (
+                    "160x160 crops near liquid",
+                    FrameDataset::new(&ds, &all, Input::Rgb, Target::Detection, Some(160), 0),
+                ),
                 (
                     "segmented 130x100 + tracking target",
-                    FrameDataset::new(&ds, &all, Input::Segmented { width: 130, height: 100 }, Target::Tracking, None, 0),
+                    FrameDataset::new(
+                        &ds,
+                        &all,
+                        Input::Segmented {
+                            width: 130,
+                            height: 100,
+                        },
+                        Target::Tracking,
+                        None,
+                        0,
+                    ),
                 ),
             ];
             for (name, d) in cases {
@@ -55,7 +80,10 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
                     count += 1;
                 }
                 let secs = t.elapsed().as_secs_f64();
-                println!("  {name}: {count} frames in {secs:.2} s = {:.0} frames/s", count as f64 / secs);
+                println!(
+                    "  {name}: {count} frames in {secs:.2} s = {:.0} frames/s",
+                    count as f64 / secs
+                );
             }
             let window = 32.min(ds.frames().len());
             let runs = RunDataset::windows(&ds, &all, window, Input::Rgb, Target::Detection);
@@ -64,7 +92,12 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
             let runs = std::sync::Arc::new(runs);
             let rr = runs.clone();
             let mut frames = 0usize;
-            for r in Loader::new(shuffled(runs.len(), 2).into_iter().take(n).collect(), workers, 2, move |i| rr.get(i)) {
+            for r in Loader::new(
+                shuffled(runs.len(), 2).into_iter().take(n).collect(),
+                workers,
+                2,
+                move |i| rr.get(i),
+            ) {
                 frames += r?.len();
             }
             let secs = t.elapsed().as_secs_f64();
