@@ -1,0 +1,62 @@
+//! The networks of Schenck & Fox (2016) on burn: the single-frame CNN, the multi-frame CNN
+//! and the LSTM-CNN, with checkpoints interchangeable with the PyTorch reference
+//! (`torch_nets.py`), the weighted loss, training and inference.
+//!
+//! Tensors are `[N, C, H, W]` float32 images in `[0, 1]`; logits `[N, 2, H, W]`, channel 1 =
+//! liquid. The default backend is burn's pure-Rust `flex` CPU backend; `cuda` and `wgpu` are
+//! cargo features.
+
+pub mod checkpoint;
+pub mod loss;
+pub mod model;
+pub mod npy;
+pub mod weights;
+
+pub use model::{ModelKind, Net, NetConfig};
+
+/// The version of this code, written into every checkpoint.
+pub const CODE_VERSION: &str = concat!("liquids-nets ", env!("CARGO_PKG_VERSION"));
+
+/// Errors of the networks.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A configuration that cannot work, or contradicts a checkpoint.
+    #[error("{0}")]
+    Config(String),
+    /// An input of the wrong shape.
+    #[error("input: {0}")]
+    Input(String),
+    /// An I/O error on a path.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file that is not what it should be.
+    #[error("{path}: {what}")]
+    Format {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong.
+        what: String,
+    },
+    /// A dataset error.
+    #[error(transparent)]
+    Data(#[from] liquids_data::Error),
+    /// A name error.
+    #[error(transparent)]
+    Scene(#[from] liquids_scene::Error),
+}
+
+/// Result with this crate's [`Error`].
+pub type Result<T> = std::result::Result<T, Error>;
+
+pub(crate) fn io_err(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
+    move |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}

@@ -1,0 +1,133 @@
+//! Named tensors and safetensors files with the tensor names and layouts of
+//! `torch_nets.py` (`trunk.convs.0.weight`, `fc1.bias`, `up.deconv.weight`, ...), plus our
+//! metadata (model kind, input channels, trunk layers, window) in the file's `__metadata__`.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+
+use crate::{Error, Result};
+
+/// One tensor: shape and row-major values.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Named {
+    /// Shape.
+    pub shape: Vec<usize>,
+    /// Values, row-major.
+    pub values: Vec<f32>,
+}
+
+/// Tensors by name (sorted, so files are written in a fixed order).
+pub type Weights = BTreeMap<String, Named>;
+
+/// Reads a safetensors file of float32 tensors and its metadata.
+pub fn read(path: &Path) -> Result<(Weights, HashMap<String, String>)> {
+    let bytes = std::fs::read(path).map_err(crate::io_err(path))?;
+    let bad = |what: String| Error::Format {
+        path: path.to_path_buf(),
+        what,
+    };
+    let st = SafeTensors::deserialize(&bytes)
+        .map_err(|e| bad(format!("not a safetensors file: {e}")))?;
+    let (_, meta) = SafeTensors::read_metadata(&bytes)
+        .map_err(|e| bad(format!("not a safetensors file: {e}")))?;
+    let mut w = Weights::new();
+    for (name, view) in st.tensors() {
+        if view.dtype() != Dtype::F32 {
+            return Err(bad(format!(
+                "tensor {name} is {:?}, only float32 is supported",
+                view.dtype()
+            )));
+        }
+        let values = view
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        w.insert(
+            name,
+            Named {
+                shape: view.shape().to_vec(),
+                values,
+            },
+        );
+    }
+    Ok((w, meta.metadata().clone().unwrap_or_default()))
+}
+
+/// Writes tensors and metadata as a safetensors file (atomically).
+pub fn write(path: &Path, w: &Weights, metadata: HashMap<String, String>) -> Result<()> {
+    let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = w
+        .iter()
+        .map(|(k, t)| {
+            (
+                k.clone(),
+                t.values.iter().flat_map(|v| v.to_le_bytes()).collect(),
+                t.shape.clone(),
+            )
+        })
+        .collect();
+    let views: Vec<(String, TensorView)> = bytes
+        .iter()
+        .map(|(k, b, s)| {
+            TensorView::new(Dtype::F32, s.clone(), b)
+                .map(|v| (k.clone(), v))
+                .map_err(|e| Error::Format {
+                    path: path.to_path_buf(),
+                    what: format!("tensor {k}: {e}"),
+                })
+        })
+        .collect::<Result<_>>()?;
+    let out = safetensors::serialize(views, Some(metadata)).map_err(|e| Error::Format {
+        path: path.to_path_buf(),
+        what: e.to_string(),
+    })?;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    std::fs::write(&tmp, out).map_err(crate::io_err(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(crate::io_err(path))
+}
+
+/// Checks `w` against the expected names and shapes; the error names every missing, extra
+/// and mis-shaped tensor.
+pub fn check(path: &Path, w: &Weights, expected: &BTreeMap<String, Vec<usize>>) -> Result<()> {
+    let missing: Vec<&str> = expected
+        .keys()
+        .filter(|k| !w.contains_key(*k))
+        .map(|k| k.as_str())
+        .collect();
+    let extra: Vec<&str> = w
+        .keys()
+        .filter(|k| !expected.contains_key(*k))
+        .map(|k| k.as_str())
+        .collect();
+    let shapes: Vec<String> = expected
+        .iter()
+        .filter_map(|(k, s)| {
+            w.get(k)
+                .filter(|t| &t.shape != s)
+                .map(|t| format!("{k} is {:?}, expected {s:?}", t.shape))
+        })
+        .collect();
+    if missing.is_empty() && extra.is_empty() && shapes.is_empty() {
+        return Ok(());
+    }
+    let mut parts = Vec::new();
+    if !missing.is_empty() {
+        parts.push(format!("missing {}", missing.join(", ")));
+    }
+    if !extra.is_empty() {
+        parts.push(format!("unexpected {}", extra.join(", ")));
+    }
+    if !shapes.is_empty() {
+        parts.push(format!("mis-shaped {}", shapes.join("; ")));
+    }
+    Err(Error::Format {
+        path: path.to_path_buf(),
+        what: format!("weights do not fit the model: {}", parts.join("; ")),
+    })
+}
