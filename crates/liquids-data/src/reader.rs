@@ -156,12 +156,12 @@ fn nearest(i: u32, out: u32, src: u32) -> u32 {
     (((i as u64 * 2 + 1) * src as u64) / (out as u64 * 2)).min(src as u64 - 1) as u32
 }
 
-/// A `size x size` crop of `s` whose centre is a random liquid pixel of the target, shifted
-/// by up to a quarter of the size and kept inside the image; a random crop when there is no
-/// liquid. Images smaller than `size` are returned whole.
-pub fn crop_near_liquid(s: &Sample, size: u32, rng: &mut ChaCha8Rng) -> Sample {
+/// The top-left corner of a `size x size` crop of `s` whose centre is a random liquid pixel
+/// of the target, shifted by up to a quarter of the size and kept inside the image; a random
+/// crop when there is no liquid. `None` when the image is smaller than `size`.
+pub fn crop_origin(s: &Sample, size: u32, rng: &mut ChaCha8Rng) -> Option<(u32, u32)> {
     if s.width < size || s.height < size {
-        return s.clone();
+        return None;
     }
     let liquid: Vec<usize> = s
         .target
@@ -184,8 +184,14 @@ pub fn crop_near_liquid(s: &Sample, size: u32, rng: &mut ChaCha8Rng) -> Sample {
         )
     };
     let half = size as i64 / 2;
-    let x0 = (cx - half).clamp(0, (s.width - size) as i64) as u32;
-    let y0 = (cy - half).clamp(0, (s.height - size) as i64) as u32;
+    Some((
+        (cx - half).clamp(0, (s.width - size) as i64) as u32,
+        (cy - half).clamp(0, (s.height - size) as i64) as u32,
+    ))
+}
+
+/// The `size x size` crop of `s` at `(x0, y0)` (which must fit).
+pub fn crop_at(s: &Sample, x0: u32, y0: u32, size: u32) -> Sample {
     let (n_in, n_out) = ((s.width * s.height) as usize, (size * size) as usize);
     let mut input = vec![0f32; s.channels * n_out];
     let mut target = vec![0u8; n_out];
@@ -204,6 +210,15 @@ pub fn crop_near_liquid(s: &Sample, size: u32, rng: &mut ChaCha8Rng) -> Sample {
         channels: s.channels,
         input,
         target,
+    }
+}
+
+/// A `size x size` crop of `s` centred near liquid ([`crop_origin`]); images smaller than
+/// `size` are returned whole.
+pub fn crop_near_liquid(s: &Sample, size: u32, rng: &mut ChaCha8Rng) -> Sample {
+    match crop_origin(s, size, rng) {
+        Some((x0, y0)) => crop_at(s, x0, y0, size),
+        None => s.clone(),
     }
 }
 
@@ -322,6 +337,11 @@ pub struct RunDataset {
     pub input: Input,
     /// Target kind.
     pub target: Target,
+    /// Crop size: every frame of an item is cropped at the same place, chosen near the
+    /// liquid of its last frame; full frames when absent.
+    pub crop: Option<u32>,
+    /// Seed of the crops.
+    pub seed: u64,
 }
 
 impl RunDataset {
@@ -347,6 +367,8 @@ impl RunDataset {
             length: window.max(1),
             input,
             target,
+            crop: None,
+            seed: 0,
         }
     }
 
@@ -375,6 +397,8 @@ impl RunDataset {
             length,
             input,
             target,
+            crop: None,
+            seed: 0,
         }
     }
 
@@ -388,12 +412,30 @@ impl RunDataset {
         self.items.is_empty()
     }
 
+    /// The same runs, cropped (`size` pixels, seeded by `seed` and the item).
+    pub fn with_crop(mut self, size: Option<u32>, seed: u64) -> RunDataset {
+        self.crop = size;
+        self.seed = seed;
+        self
+    }
+
     /// Item `i`: its frames in time order.
     pub fn get(&self, i: usize) -> Result<Vec<Sample>> {
         let (dir, a) = &self.items[i];
-        (*a..*a + self.length)
+        let frames: Vec<Sample> = (*a..*a + self.length)
             .map(|k| load_frame(dir, k, self.input, self.target))
-            .collect()
+            .collect::<Result<_>>()?;
+        let Some(size) = self.crop else {
+            return Ok(frames);
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(self.seed, i as u64));
+        match frames
+            .last()
+            .and_then(|last| crop_origin(last, size, &mut rng))
+        {
+            Some((x0, y0)) => Ok(frames.iter().map(|s| crop_at(s, x0, y0, size)).collect()),
+            None => Ok(frames),
+        }
     }
 }
 

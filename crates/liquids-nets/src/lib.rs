@@ -7,9 +7,11 @@
 //! cargo features.
 
 pub mod checkpoint;
+pub mod inference;
 pub mod loss;
 pub mod model;
 pub mod npy;
+pub mod training;
 pub mod weights;
 
 pub use model::{ModelKind, Net, NetConfig};

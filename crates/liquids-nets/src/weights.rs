@@ -5,7 +5,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use safetensors::tensor::{Dtype, SafeTensors};
 
 use crate::{Error, Result};
 
@@ -56,33 +56,48 @@ pub fn read(path: &Path) -> Result<(Weights, HashMap<String, String>)> {
     Ok((w, meta.metadata().clone().unwrap_or_default()))
 }
 
-/// Writes tensors and metadata as a safetensors file (atomically).
+/// Writes tensors and metadata as a safetensors file (atomically). The header lists the
+/// metadata and the tensors in sorted order, so the same weights always give the same bytes.
 pub fn write(path: &Path, w: &Weights, metadata: HashMap<String, String>) -> Result<()> {
-    let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = w
-        .iter()
-        .map(|(k, t)| {
-            (
-                k.clone(),
-                t.values.iter().flat_map(|v| v.to_le_bytes()).collect(),
-                t.shape.clone(),
-            )
-        })
-        .collect();
-    let views: Vec<(String, TensorView)> = bytes
-        .iter()
-        .map(|(k, b, s)| {
-            TensorView::new(Dtype::F32, s.clone(), b)
-                .map(|v| (k.clone(), v))
-                .map_err(|e| Error::Format {
-                    path: path.to_path_buf(),
-                    what: format!("tensor {k}: {e}"),
-                })
-        })
-        .collect::<Result<_>>()?;
-    let out = safetensors::serialize(views, Some(metadata)).map_err(|e| Error::Format {
-        path: path.to_path_buf(),
-        what: e.to_string(),
-    })?;
+    let mut header = serde_json::Map::new();
+    let meta: BTreeMap<String, String> = metadata.into_iter().collect();
+    header.insert(
+        "__metadata__".into(),
+        serde_json::to_value(meta).unwrap_or_default(),
+    );
+    let mut offset = 0usize;
+    for (name, t) in w {
+        if t.values.len() != t.shape.iter().product::<usize>() {
+            return Err(Error::Format {
+                path: path.to_path_buf(),
+                what: format!(
+                    "tensor {name}: {} values for shape {:?}",
+                    t.values.len(),
+                    t.shape
+                ),
+            });
+        }
+        let end = offset + 4 * t.values.len();
+        header.insert(
+            name.clone(),
+            serde_json::json!({"dtype": "F32", "shape": t.shape, "data_offsets": [offset, end]}),
+        );
+        offset = end;
+    }
+    let mut head = serde_json::to_string(&serde_json::Value::Object(header))
+        .unwrap_or_default()
+        .into_bytes();
+    while head.len() % 8 != 0 {
+        head.push(b' ');
+    }
+    let mut out = Vec::with_capacity(8 + head.len() + offset);
+    out.extend_from_slice(&(head.len() as u64).to_le_bytes());
+    out.extend_from_slice(&head);
+    for t in w.values() {
+        for v in &t.values {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())

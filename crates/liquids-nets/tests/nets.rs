@@ -151,3 +151,47 @@ fn checkpoints_with_missing_extra_or_misshaped_tensors_name_them() {
         .to_string()
         .contains("bad.safetensors"));
 }
+
+#[test]
+fn streaming_equals_the_batch_networks() {
+    use liquids_nets::inference::{LstmStream, MfStream};
+    let dev = Device::flex();
+    // LSTM: stepping frame by frame gives the sequence forward's logits.
+    let net = checkpoint::load(&data("lstm.safetensors"), None, None, &dev).unwrap();
+    let Net::Lstm(m) = &net else { panic!() };
+    let (shape, x) = npy::read(&data("lstm.safetensors.input.npy")).unwrap();
+    let s: [usize; 5] = shape.clone().try_into().unwrap();
+    let xt = Tensor::<5>::from_data(TensorData::new(x, s), &dev);
+    let whole = m
+        .forward(xt.clone(), None)
+        .to_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    let mut stream = LstmStream::new(m);
+    let mut steps = Vec::new();
+    for t in 0..s[0] {
+        let f = xt
+            .clone()
+            .slice(burn::tensor::s![t..t + 1, .., .., .., ..])
+            .reshape([s[1], s[2], s[3], s[4]]);
+        steps.extend(stream.push(f).to_data().try_to_vec::<f32>().unwrap());
+    }
+    assert!(max_abs_diff(&whole, &steps) < 1e-5);
+    // MF-CNN: the streamed window ending at frame T equals the batch forward on that window.
+    let net = checkpoint::load(&data("mfcnn.safetensors"), None, None, &dev).unwrap();
+    let Net::MfCnn(m) = &net else { panic!() };
+    let (shape, x) = npy::read(&data("mfcnn.safetensors.input.npy")).unwrap();
+    let s: [usize; 5] = shape.try_into().unwrap();
+    let xt = Tensor::<5>::from_data(TensorData::new(x, s), &dev);
+    let want = m.forward(xt.clone()).to_data().try_to_vec::<f32>().unwrap();
+    let mut stream = MfStream::new(m);
+    let mut last = Vec::new();
+    for t in 0..s[1] {
+        let f = xt
+            .clone()
+            .slice(burn::tensor::s![.., t..t + 1, .., .., ..])
+            .reshape([s[0], s[2], s[3], s[4]]);
+        last = stream.push(f).to_data().try_to_vec::<f32>().unwrap();
+    }
+    assert!(max_abs_diff(&want, &last) < 1e-5);
+}

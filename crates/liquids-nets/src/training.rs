@@ -1,0 +1,659 @@
+//! Training: Adam on the weighted loss, batches from the dataset readers (decoded ahead in
+//! background threads), periodic checkpoints that hold everything needed to continue exactly
+//! (weights with their parameter identities, Adam's moments, the iteration, which fixes the
+//! reader position and the crops), a JSON-lines metrics log, and initialisation from another
+//! run or checkpoint.
+//!
+//! Layout of a run directory:
+//!
+//! ```text
+//! RUN_DIR/config.json                     the resolved TrainConfig (seed included)
+//! RUN_DIR/metrics.jsonl                   {"iteration", "loss", "its_per_s", "seconds"} per iteration
+//! RUN_DIR/checkpoints/NNNNNNNN/           model.bpk, optimizer.bpk, state.json, weights.safetensors
+//! RUN_DIR/latest.json                     {"checkpoint": "checkpoints/NNNNNNNN"}
+//! ```
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::store::ModuleRecord;
+use burn::tensor::{Bytes, Device, Int, Tensor, TensorData};
+use liquids_data::reader::{
+    shuffled, Dataset, FrameDataset, Input, Loader, RunDataset, Sample, Target,
+};
+use liquids_data::{Experiment, Part};
+use serde::{Deserialize, Serialize};
+
+use crate::checkpoint;
+use crate::loss::{weighted_loss, LossWeights};
+use crate::model::{ModelKind, Net, NetConfig};
+use crate::{io_err, Error, Result};
+
+/// What the network learns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Task {
+    /// Visible liquid from RGB (E1, E2).
+    Detection,
+    /// All liquid from the segmented 130x100 visible-object map (E3).
+    Tracking,
+    /// All liquid from RGB (E4).
+    Both,
+}
+
+impl Task {
+    /// All three.
+    pub const ALL: [Task; 3] = [Task::Detection, Task::Tracking, Task::Both];
+
+    /// The reader input and target of this task.
+    pub fn io(self) -> (Input, Target) {
+        match self {
+            Task::Detection => (Input::Rgb, Target::Detection),
+            Task::Tracking => (
+                Input::Segmented {
+                    width: 130,
+                    height: 100,
+                },
+                Target::Tracking,
+            ),
+            Task::Both => (Input::Rgb, Target::Tracking),
+        }
+    }
+}
+
+liquids_scene::cli_names!(Task, "task", { Detection => "detection", Tracking => "tracking", Both => "both" });
+
+/// Everything a training run depends on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// The network.
+    pub net: NetConfig,
+    /// The task.
+    pub task: Task,
+    /// The dataset directory.
+    pub dataset: PathBuf,
+    /// Experiment whose training part is used.
+    pub split: Experiment,
+    /// Crop size for crop pre-training (160 in the paper), or full frames.
+    pub crop: Option<u32>,
+    /// Weights to start from (a checkpoint file or a run directory's latest), by name where
+    /// the shapes agree (e.g. the LSTM-CNN's trunk from a CNN).
+    pub init: Option<PathBuf>,
+    /// Iterations.
+    pub iterations: usize,
+    /// Items per iteration (frames, windows or sequences).
+    pub batch: usize,
+    /// LSTM unroll length (frames per sequence).
+    pub unroll: usize,
+    /// Truncated back-propagation: the unroll is trained in chunks of this many frames, the
+    /// state carried (detached) between them, one Adam step per chunk.
+    pub bptt: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Loss weights.
+    pub loss: LossWeights,
+    /// Seed of the initial weights, the data order and the crops.
+    pub seed: u64,
+    /// A checkpoint every this many iterations (and at the end).
+    pub checkpoint_every: usize,
+    /// Decoding threads.
+    pub workers: usize,
+}
+
+impl TrainConfig {
+    /// The paper's defaults for a model and task: batch 32 (CNN), 1 (MF-CNN, window 32),
+    /// 5 (LSTM-CNN, unroll 32 for detection, 160 for tracking); tracking nets have 3 trunk
+    /// layers and 4 input channels.
+    pub fn paper(kind: ModelKind, task: Task, dataset: PathBuf, split: Experiment) -> TrainConfig {
+        let tracking = task == Task::Tracking;
+        TrainConfig {
+            net: NetConfig {
+                kind,
+                channels: if tracking { 4 } else { 3 },
+                layers: if tracking { 3 } else { 5 },
+                window: 32,
+            },
+            task,
+            dataset,
+            split,
+            crop: None,
+            init: None,
+            iterations: 61_000,
+            batch: match kind {
+                ModelKind::Cnn => 32,
+                ModelKind::MfCnn => 1,
+                ModelKind::Lstm => 5,
+            },
+            unroll: if task == Task::Detection { 32 } else { 160 },
+            bptt: 32,
+            lr: 1e-4,
+            loss: LossWeights::default(),
+            seed: 0,
+            checkpoint_every: 500,
+            workers: 2,
+        }
+    }
+
+    /// Checks the values.
+    pub fn validate(&self) -> Result<()> {
+        self.net.validate()?;
+        let (input, _) = self.task.io();
+        if input.channels() != self.net.channels {
+            return Err(Error::Config(format!(
+                "task {} takes {} input channels, the network has {}",
+                self.task,
+                input.channels(),
+                self.net.channels
+            )));
+        }
+        for (name, v) in [
+            ("iterations", self.iterations),
+            ("batch", self.batch),
+            ("unroll", self.unroll),
+            ("bptt", self.bptt),
+            ("checkpoint_every", self.checkpoint_every),
+        ] {
+            if v == 0 {
+                return Err(Error::Config(format!("{name} must be at least 1")));
+            }
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return Err(Error::Config(format!("lr = {}: must be positive", self.lr)));
+        }
+        Ok(())
+    }
+}
+
+/// `state.json` of a checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainState {
+    /// Iterations done.
+    pub iteration: usize,
+    /// Items consumed from the reader (its position).
+    pub items: u64,
+    /// The last iteration's loss.
+    pub loss: f64,
+}
+
+/// One line of `metrics.jsonl`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Metric {
+    /// Iteration (1-based).
+    pub iteration: usize,
+    /// Mean loss of the iteration.
+    pub loss: f64,
+    /// Iterations per second so far in this process.
+    pub its_per_s: f64,
+    /// Seconds since this process started training.
+    pub seconds: f64,
+}
+
+/// Progress of training.
+pub type ProgressFn<'a> = &'a mut dyn FnMut(&Metric);
+
+fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(v).map_err(|e| Error::Format {
+        path: path.to_path_buf(),
+        what: e.to_string(),
+    })?;
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, text).map_err(io_err(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io_err(path))
+}
+
+fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(io_err(path))?;
+    serde_json::from_str(&text).map_err(|e| Error::Format {
+        path: path.to_path_buf(),
+        what: e.to_string(),
+    })
+}
+
+/// The batch source of a run.
+enum Items {
+    Frames(Arc<FrameDataset>),
+    Runs(Arc<RunDataset>),
+}
+
+impl Items {
+    fn len(&self) -> usize {
+        match self {
+            Items::Frames(d) => d.len(),
+            Items::Runs(d) => d.len(),
+        }
+    }
+}
+
+/// One item's frames (a single frame for the CNN).
+type Item = Vec<Sample>;
+
+fn items_for(cfg: &TrainConfig) -> Result<Items> {
+    let ds = Dataset::open(&cfg.dataset)?;
+    let seqs = ds.split(cfg.split, Part::Train);
+    if seqs.is_empty() {
+        return Err(Error::Config(format!(
+            "{} has no training sequences for {}",
+            cfg.dataset.display(),
+            cfg.split
+        )));
+    }
+    let (input, target) = cfg.task.io();
+    let items = match cfg.net.kind {
+        ModelKind::Cnn => Items::Frames(Arc::new(FrameDataset::new(
+            &ds, &seqs, input, target, cfg.crop, cfg.seed,
+        ))),
+        ModelKind::MfCnn => Items::Runs(Arc::new(
+            RunDataset::windows(&ds, &seqs, cfg.net.window, input, target)
+                .with_crop(cfg.crop, cfg.seed),
+        )),
+        ModelKind::Lstm => Items::Runs(Arc::new(
+            RunDataset::sequences(&ds, &seqs, cfg.unroll, cfg.unroll, input, target)
+                .with_crop(cfg.crop, cfg.seed),
+        )),
+    };
+    if items.len() == 0 {
+        return Err(Error::Config(format!(
+            "{}: no training items (sequences shorter than the window or unroll?)",
+            cfg.dataset.display()
+        )));
+    }
+    Ok(items)
+}
+
+/// The item consumed at global position `p`: epoch `p / n` is a seeded permutation.
+fn item_at(p: u64, n: usize, seed: u64, cache: &mut Option<(u64, Vec<usize>)>) -> usize {
+    let epoch = p / n as u64;
+    if cache.as_ref().is_none_or(|(e, _)| *e != epoch) {
+        *cache = Some((
+            epoch,
+            shuffled(n, liquids_data::plan::derive_seed(seed, epoch)),
+        ));
+    }
+    cache
+        .as_ref()
+        .map_or(0, |(_, perm)| perm[(p % n as u64) as usize])
+}
+
+fn stack_input(frames: &[&Sample], device: &Device) -> Tensor<4> {
+    let s = frames[0];
+    let mut v = Vec::with_capacity(frames.len() * s.input.len());
+    for f in frames {
+        v.extend_from_slice(&f.input);
+    }
+    Tensor::from_data(
+        TensorData::new(
+            v,
+            [
+                frames.len(),
+                s.channels,
+                s.height as usize,
+                s.width as usize,
+            ],
+        ),
+        device,
+    )
+}
+
+fn stack_target(frames: &[&Sample], device: &Device) -> Tensor<3, Int> {
+    let s = frames[0];
+    let v: Vec<i64> = frames
+        .iter()
+        .flat_map(|f| f.target.iter().map(|&t| t as i64))
+        .collect();
+    Tensor::from_data(
+        TensorData::new(v, [frames.len(), s.height as usize, s.width as usize]),
+        device,
+    )
+}
+
+/// One iteration on a batch of items; returns the model and the mean loss.
+fn step(
+    net: Net,
+    optim: &mut ModuleOptimizer,
+    batch: &[Item],
+    cfg: &TrainConfig,
+    device: &Device,
+) -> Result<(Net, f64)> {
+    let lr = cfg.lr;
+    match net {
+        Net::Cnn(m) => {
+            let frames: Vec<&Sample> = batch.iter().map(|i| &i[0]).collect();
+            let loss = weighted_loss(
+                m.forward(stack_input(&frames, device)),
+                stack_target(&frames, device),
+                cfg.loss,
+            );
+            let l = loss.clone().into_scalar::<f32>() as f64;
+            let grads = GradientsParams::from_grads(loss.backward(), &m);
+            Ok((Net::Cnn(optim.step(lr, m, grads)), l))
+        }
+        Net::MfCnn(m) => {
+            let w = batch[0].len();
+            let s = &batch[0][0];
+            let mut v = Vec::new();
+            for item in batch {
+                for f in item {
+                    v.extend_from_slice(&f.input);
+                }
+            }
+            let x = Tensor::<5>::from_data(
+                TensorData::new(
+                    v,
+                    [
+                        batch.len(),
+                        w,
+                        s.channels,
+                        s.height as usize,
+                        s.width as usize,
+                    ],
+                ),
+                device,
+            );
+            let last: Vec<&Sample> = batch.iter().map(|i| &i[w - 1]).collect();
+            let loss = weighted_loss(m.forward(x), stack_target(&last, device), cfg.loss);
+            let l = loss.clone().into_scalar::<f32>() as f64;
+            let grads = GradientsParams::from_grads(loss.backward(), &m);
+            Ok((Net::MfCnn(optim.step(lr, m, grads)), l))
+        }
+        Net::Lstm(mut m) => {
+            let t_len = batch[0].len();
+            let s = &batch[0][0];
+            let (h, w) = (s.height as usize, s.width as usize);
+            // The first step's recurrent output is the ground truth of frame 0 (one-hot).
+            let first: Vec<&Sample> = batch.iter().map(|i| &i[0]).collect();
+            let mut state = m.zero_state(batch.len(), h, w, device);
+            state.y = stack_target(&first, device)
+                .one_hot_fill::<4>(2, 1.0, 0.0, 1)
+                .float();
+            let (mut total, mut chunks) = (0.0, 0);
+            let mut t0 = 0;
+            while t0 < t_len {
+                let t1 = (t0 + cfg.bptt).min(t_len);
+                let mut losses = Vec::new();
+                for t in t0..t1 {
+                    let frames: Vec<&Sample> = batch.iter().map(|i| &i[t]).collect();
+                    let (logits, next) = m.step(stack_input(&frames, device), state);
+                    losses.push(weighted_loss(
+                        logits,
+                        stack_target(&frames, device),
+                        cfg.loss,
+                    ));
+                    state = next;
+                }
+                let n = losses.len() as f64;
+                let loss = Tensor::cat(losses, 0).mean();
+                let l = loss.clone().into_scalar::<f32>() as f64;
+                let grads = GradientsParams::from_grads(loss.backward(), &m);
+                m = optim.step(lr, m, grads);
+                let _ = n;
+                total += l;
+                chunks += 1;
+                // Truncate: carry the state's values, not its history.
+                state = crate::model::LstmState {
+                    h: state.h.detach(),
+                    c: state.c.detach(),
+                    y: state.y.detach(),
+                };
+                t0 = t1;
+            }
+            Ok((Net::Lstm(m), total / chunks as f64))
+        }
+    }
+}
+
+/// Paths of a run directory.
+pub fn latest_checkpoint(run: &Path) -> Result<PathBuf> {
+    #[derive(Deserialize)]
+    struct Latest {
+        checkpoint: String,
+    }
+    let l: Latest = read_json(&run.join("latest.json"))?;
+    Ok(run.join(l.checkpoint))
+}
+
+/// Weights to start from: a `.safetensors` file, a checkpoint directory or a run directory.
+fn init_weights(path: &Path) -> Result<(crate::weights::Weights, PathBuf)> {
+    let file = if path.is_file() {
+        path.to_path_buf()
+    } else if path.join("weights.safetensors").is_file() {
+        path.join("weights.safetensors")
+    } else {
+        latest_checkpoint(path)?.join("weights.safetensors")
+    };
+    let (w, _) = crate::weights::read(&file)?;
+    Ok((w, file))
+}
+
+/// Loads into `net` every tensor of `w` whose name and shape it has; the number loaded.
+fn init_from(net: Net, w: &crate::weights::Weights, file: &Path) -> Result<(Net, usize)> {
+    let have = checkpoint::weights_of(&net);
+    let usable: crate::weights::Weights = w
+        .iter()
+        .filter(|(k, t)| have.get(*k).is_some_and(|h| h.shape == t.shape))
+        .map(|(k, t)| (k.clone(), t.clone()))
+        .collect();
+    if usable.is_empty() {
+        return Err(Error::Config(format!(
+            "{}: no tensor fits this network",
+            file.display()
+        )));
+    }
+    // Fill the rest with the network's own values so that the check passes.
+    let mut all = have;
+    let n = usable.len();
+    all.extend(usable);
+    Ok((checkpoint::load_weights(net, &all, file)?, n))
+}
+
+fn save_checkpoint(
+    run: &Path,
+    net: &Net,
+    optim: &ModuleOptimizer,
+    state: &TrainState,
+) -> Result<()> {
+    let name = format!("checkpoints/{:08}", state.iteration);
+    let dir = run.join(&name);
+    let tmp = run.join(format!("checkpoints/.{:08}.partial", state.iteration));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(io_err(&tmp))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(io_err(&tmp))?;
+    let fmt = |p: &Path, e: String| Error::Format {
+        path: p.to_path_buf(),
+        what: e,
+    };
+    let mp = tmp.join("model.bpk");
+    let bytes = net
+        .clone()
+        .into_record()
+        .into_bytes()
+        .map_err(|e| fmt(&mp, format!("{e:?}")))?;
+    std::fs::write(&mp, &*bytes).map_err(io_err(&mp))?;
+    let op = tmp.join("optimizer.bpk");
+    let bytes = optim
+        .to_record()
+        .into_bytes()
+        .map_err(|e| fmt(&op, format!("{e:?}")))?;
+    std::fs::write(&op, &*bytes).map_err(io_err(&op))?;
+    checkpoint::save(net, &tmp.join("weights.safetensors"))?;
+    write_json(&tmp.join("state.json"), state)?;
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir).map_err(io_err(&dir))?;
+    }
+    std::fs::rename(&tmp, &dir).map_err(io_err(&dir))?;
+    write_json(
+        &run.join("latest.json"),
+        &serde_json::json!({ "checkpoint": name }),
+    )
+}
+
+fn load_checkpoint(
+    dir: &Path,
+    cfg: &TrainConfig,
+    device: &Device,
+) -> Result<(Net, ModuleOptimizer, TrainState)> {
+    let fmt = |p: &Path, e: String| Error::Format {
+        path: p.to_path_buf(),
+        what: e,
+    };
+    let mp = dir.join("model.bpk");
+    let bytes = std::fs::read(&mp).map_err(io_err(&mp))?;
+    let rec = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes))
+        .map_err(|e| fmt(&mp, format!("{e:?}")))?;
+    let net = cfg.net.init(device).load_record(rec);
+    let op = dir.join("optimizer.bpk");
+    let bytes = std::fs::read(&op).map_err(io_err(&op))?;
+    let optim = adam()
+        .from_bytes(Bytes::from_bytes_vec(bytes))
+        .map_err(|e| fmt(&op, format!("{e:?}")))?;
+    let state: TrainState = read_json(&dir.join("state.json"))?;
+    Ok((net, optim, state))
+}
+
+/// Adam with PyTorch's defaults (betas 0.9, 0.999; epsilon 1e-8).
+fn adam() -> ModuleOptimizer {
+    AdamConfig::new()
+        .with_beta_1(0.9)
+        .with_beta_2(0.999)
+        .with_epsilon(1e-8)
+        .init()
+}
+
+/// Trains a new run into `run` (which must not hold another run), or, with `resume`,
+/// continues the run in `run` from its latest checkpoint (to `iterations` when given, else
+/// to its configured end). Returns the final state.
+pub fn train(
+    cfg: Option<&TrainConfig>,
+    run: &Path,
+    resume: bool,
+    iterations: Option<usize>,
+    device: &Device,
+    progress: ProgressFn,
+) -> Result<TrainState> {
+    let device = device.clone().autodiff();
+    let cfg_path = run.join("config.json");
+    let cfg: TrainConfig = if resume {
+        let mut c: TrainConfig = read_json(&cfg_path)?;
+        if let Some(n) = iterations {
+            c.iterations = n;
+            write_json(&cfg_path, &c)?;
+        }
+        c
+    } else {
+        let cfg = cfg
+            .ok_or_else(|| Error::Config("a configuration is needed for a new run".into()))?
+            .clone();
+        cfg.validate()?;
+        if cfg_path.exists() {
+            return Err(Error::Config(format!(
+                "{} already holds a run; use --resume to continue it, or another --out",
+                run.display()
+            )));
+        }
+        std::fs::create_dir_all(run.join("checkpoints")).map_err(io_err(run))?;
+        write_json(&cfg_path, &cfg)?;
+        cfg
+    };
+    cfg.validate()?;
+    let items = items_for(&cfg)?;
+    let (mut net, mut optim, mut state) = if resume {
+        load_checkpoint(&latest_checkpoint(run)?, &cfg, &device)?
+    } else {
+        device.seed(cfg.seed);
+        let mut net = cfg.net.init(&device);
+        if let Some(init) = &cfg.init {
+            let (w, file) = init_weights(init)?;
+            net = init_from(net, &w, &file)?.0;
+        }
+        (
+            net,
+            adam(),
+            TrainState {
+                iteration: 0,
+                items: 0,
+                loss: f64::NAN,
+            },
+        )
+    };
+    // The metrics log holds exactly the iterations up to the state's.
+    let metrics_path = run.join("metrics.jsonl");
+    let kept: Vec<String> = std::fs::read_to_string(&metrics_path)
+        .unwrap_or_default()
+        .lines()
+        .filter(|l| serde_json::from_str::<Metric>(l).is_ok_and(|m| m.iteration <= state.iteration))
+        .map(String::from)
+        .collect();
+    let mut log = std::fs::File::create(&metrics_path).map_err(io_err(&metrics_path))?;
+    for l in &kept {
+        writeln!(log, "{l}").map_err(io_err(&metrics_path))?;
+    }
+    // The reader: items from the current position on, decoded ahead.
+    let n = items.len();
+    let todo = cfg.iterations.saturating_sub(state.iteration);
+    let mut cache = None;
+    let order: Vec<usize> = (0..(todo * cfg.batch) as u64)
+        .map(|k| item_at(state.items + k, n, cfg.seed, &mut cache))
+        .collect();
+    let mut loader: Box<dyn Iterator<Item = liquids_data::Result<Item>>> = match &items {
+        Items::Frames(d) => {
+            let d = d.clone();
+            Box::new(Loader::new(order, cfg.workers, 4 * cfg.batch, move |i| {
+                d.get(i).map(|s| vec![s])
+            }))
+        }
+        Items::Runs(d) => {
+            let d = d.clone();
+            Box::new(Loader::new(order, cfg.workers, 2 * cfg.batch, move |i| {
+                d.get(i)
+            }))
+        }
+    };
+    let started = Instant::now();
+    let first = state.iteration;
+    while state.iteration < cfg.iterations {
+        let batch: Vec<Item> = (0..cfg.batch)
+            .map(|_| {
+                loader.next().unwrap_or_else(|| {
+                    Err(liquids_data::Error::Format {
+                        path: cfg.dataset.clone(),
+                        what: "reader ended early".into(),
+                    })
+                })
+            })
+            .collect::<liquids_data::Result<_>>()?;
+        let (next, loss) = step(net, &mut optim, &batch, &cfg, &device)?;
+        if !loss.is_finite() {
+            return Err(Error::Config(format!(
+                "loss is {loss} at iteration {}; stopped, the last good checkpoint is {}",
+                state.iteration + 1,
+                latest_checkpoint(run)
+                    .map(|p| p.display().to_string())
+                    .unwrap_or_else(|_| "none".into())
+            )));
+        }
+        net = next;
+        state.iteration += 1;
+        state.items += cfg.batch as u64;
+        state.loss = loss;
+        let secs = started.elapsed().as_secs_f64();
+        let m = Metric {
+            iteration: state.iteration,
+            loss,
+            its_per_s: (state.iteration - first) as f64 / secs.max(1e-9),
+            seconds: secs,
+        };
+        writeln!(log, "{}", serde_json::to_string(&m).unwrap_or_default())
+            .map_err(io_err(&metrics_path))?;
+        progress(&m);
+        if state.iteration % cfg.checkpoint_every == 0 || state.iteration == cfg.iterations {
+            log.flush().map_err(io_err(&metrics_path))?;
+            save_checkpoint(run, &net, &optim, &state)?;
+        }
+    }
+    Ok(state)
+}

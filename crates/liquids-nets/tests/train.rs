@@ -1,0 +1,220 @@
+//! Training at a tiny size: the loss falls, liquid is found, resuming is exact.
+
+use std::path::Path;
+
+use burn::tensor::{Device, Tensor, TensorData};
+use liquids_data::reader::{Dataset, FrameDataset, Input, Target};
+use liquids_data::{generate, DatasetConfig, Experiment, Part, Phase, Shard};
+use liquids_nets::checkpoint;
+use liquids_nets::model::{ModelKind, Net};
+use liquids_nets::training::{train, Metric, Task, TrainConfig};
+
+fn tiny_dataset(root: &Path) {
+    let mut c = DatasetConfig::preset("quick").unwrap();
+    c.name = "tiny".into();
+    c.scenes = vec!["cup-bowl-90-fast".into()];
+    c.sim_spacing = Some(0.007);
+    c.sim_seconds = 1.2;
+    c.sequences = 2;
+    c.frames = [24, 34];
+    c.width = 40;
+    c.height = 32;
+    c.spp = 1;
+    c.negative_share = 0.0;
+    c.test_share = 0.0;
+    c.grid.views = vec!["s-level-near".into()];
+    generate(&c, root, Shard::ALL, Phase::All, &mut |_| {}).unwrap();
+}
+
+fn config(kind: ModelKind, root: &Path, iterations: usize) -> TrainConfig {
+    let mut c = TrainConfig::paper(kind, Task::Both, root.to_path_buf(), Experiment::E1);
+    c.iterations = iterations;
+    c.batch = match kind {
+        ModelKind::Cnn => 4,
+        _ => 1,
+    };
+    c.net.window = 3;
+    c.unroll = 4;
+    c.bptt = 2;
+    c.lr = 2e-3;
+    c.checkpoint_every = 10;
+    c
+}
+
+fn losses(run: &Path) -> Vec<f64> {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<Metric>(l).unwrap().loss)
+        .collect()
+}
+
+/// F1 of liquid at slack `s` pixels over frames: predicted pixels near a true one, and true
+/// pixels near a predicted one (Chebyshev neighbourhood, brute force at this size).
+fn slack_f1(pred: &[Vec<u8>], truth: &[Vec<u8>], w: usize, h: usize, s: i64) -> f64 {
+    let near = |m: &[u8], x: i64, y: i64| {
+        (-s..=s).any(|dy| {
+            (-s..=s).any(|dx| {
+                let (u, v) = (x + dx, y + dy);
+                u >= 0
+                    && v >= 0
+                    && u < w as i64
+                    && v < h as i64
+                    && m[(v * w as i64 + u) as usize] == 1
+            })
+        })
+    };
+    let (mut tp_p, mut np, mut tp_r, mut nt) = (0usize, 0usize, 0usize, 0usize);
+    for (p, t) in pred.iter().zip(truth) {
+        for y in 0..h as i64 {
+            for x in 0..w as i64 {
+                let i = (y * w as i64 + x) as usize;
+                if p[i] == 1 {
+                    np += 1;
+                    tp_p += near(t, x, y) as usize;
+                }
+                if t[i] == 1 {
+                    nt += 1;
+                    tp_r += near(p, x, y) as usize;
+                }
+            }
+        }
+    }
+    let (pr, rc) = (
+        tp_p as f64 / np.max(1) as f64,
+        tp_r as f64 / nt.max(1) as f64,
+    );
+    if pr + rc == 0.0 {
+        0.0
+    } else {
+        2.0 * pr * rc / (pr + rc)
+    }
+}
+
+#[test]
+fn the_cnn_learns_to_find_liquid_and_resuming_is_exact() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    tiny_dataset(&data);
+    let dev = Device::flex();
+    let run = dir.path().join("run");
+    let cfg = config(ModelKind::Cnn, &data, 150);
+    train(Some(&cfg), &run, false, None, &dev, &mut |_| {}).unwrap();
+    let l = losses(&run);
+    assert_eq!(l.len(), 150);
+    let (a, b): (f64, f64) = (
+        l[..10].iter().sum::<f64>() / 10.0,
+        l[140..].iter().sum::<f64>() / 10.0,
+    );
+    assert!(b < 0.7 * a, "loss {a} -> {b}");
+    // Liquid F1 at slack 2 on the training frames, vs 0 for predicting no liquid.
+    let net = checkpoint::load(
+        &run.join("checkpoints/00000150/weights.safetensors"),
+        None,
+        None,
+        &dev,
+    )
+    .unwrap();
+    let Net::Cnn(m) = &net else { panic!() };
+    let ds = Dataset::open(&data).unwrap();
+    let frames = FrameDataset::new(
+        &ds,
+        &ds.split(Experiment::E1, Part::Train),
+        Input::Rgb,
+        Target::Tracking,
+        None,
+        0,
+    );
+    let (mut pred, mut truth) = (Vec::new(), Vec::new());
+    for i in 0..frames.len() {
+        let s = frames.get(i).unwrap();
+        let x = Tensor::<4>::from_data(TensorData::new(s.input.clone(), [1, 3, 32, 40]), &dev);
+        let y = m.forward(x).to_data().try_to_vec::<f32>().unwrap();
+        let n = 32 * 40;
+        pred.push((0..n).map(|p| (y[n + p] > y[p]) as u8).collect());
+        truth.push(s.target.clone());
+    }
+    let f1 = slack_f1(&pred, &truth, 40, 32, 2);
+    assert!(
+        truth.iter().flatten().any(|&t| t == 1),
+        "the tiny dataset has liquid"
+    );
+    assert!(f1 > 0.3, "F1 at slack 2 = {f1}");
+
+    // Stop at 20 and resume to 40: the same losses as one run of 40.
+    let straight = dir.path().join("straight");
+    train(
+        Some(&config(ModelKind::Cnn, &data, 40)),
+        &straight,
+        false,
+        None,
+        &dev,
+        &mut |_| {},
+    )
+    .unwrap();
+    let split = dir.path().join("split");
+    train(
+        Some(&config(ModelKind::Cnn, &data, 20)),
+        &split,
+        false,
+        None,
+        &dev,
+        &mut |_| {},
+    )
+    .unwrap();
+    train(None, &split, true, Some(40), &dev, &mut |_| {}).unwrap();
+    assert_eq!(losses(&straight), losses(&split));
+    assert_eq!(
+        std::fs::read(straight.join("checkpoints/00000040/weights.safetensors")).unwrap(),
+        std::fs::read(split.join("checkpoints/00000040/weights.safetensors")).unwrap()
+    );
+    // A second run into the same directory is refused.
+    let e = train(Some(&cfg), &run, false, None, &dev, &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("already holds a run"), "{e}");
+}
+
+#[test]
+fn the_mfcnn_and_lstm_train_and_the_lstm_starts_from_a_cnn() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    tiny_dataset(&data);
+    let dev = Device::flex();
+    for kind in [ModelKind::MfCnn, ModelKind::Lstm] {
+        let run = dir.path().join(kind.name());
+        train(
+            Some(&config(kind, &data, 40)),
+            &run,
+            false,
+            None,
+            &dev,
+            &mut |_| {},
+        )
+        .unwrap();
+        let l = losses(&run);
+        let (a, b): (f64, f64) = (
+            l[..8].iter().sum::<f64>() / 8.0,
+            l[32..].iter().sum::<f64>() / 8.0,
+        );
+        assert!(b < a, "{kind}: loss {a} -> {b}");
+    }
+    // LSTM-CNN initialised from the CNN's trunk.
+    let cnn = dir.path().join("cnn");
+    train(
+        Some(&config(ModelKind::Cnn, &data, 10)),
+        &cnn,
+        false,
+        None,
+        &dev,
+        &mut |_| {},
+    )
+    .unwrap();
+    let mut c = config(ModelKind::Lstm, &data, 1);
+    c.init = Some(cnn.clone());
+    let run = dir.path().join("lstm-from-cnn");
+    train(Some(&c), &run, false, None, &dev, &mut |_| {}).unwrap();
+    assert!(run
+        .join("checkpoints/00000001/weights.safetensors")
+        .exists());
+}
