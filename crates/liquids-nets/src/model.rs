@@ -140,12 +140,23 @@ fn conv(cin: usize, cout: usize, k: usize, device: &Device) -> Conv2d {
 }
 
 /// Max-pool with kernel `k`, stride `s`, padding `k / 2` (padded with -inf), then ReLU.
+///
+/// The `k x k` maximum is separable: a `k x 1` pool (stride `s` down the rows) then a `1 x k`
+/// pool (stride `s` along them) give exactly the same values with `2k` instead of `k^2`
+/// comparisons per output (17x17: 34 instead of 289).
 pub fn pool_relu(x: Tensor<4>, k: usize, s: usize) -> Tensor<4> {
-    relu(max_pool2d(
+    let p = k / 2;
+    let rows = max_pool2d(
         x,
-        MaxPoolOptions::new([k, k])
-            .with_stride([s, s])
-            .with_padding([k / 2, k / 2]),
+        MaxPoolOptions::new([k, 1])
+            .with_stride([s, 1])
+            .with_padding([p, 0]),
+    );
+    relu(max_pool2d(
+        rows,
+        MaxPoolOptions::new([1, k])
+            .with_stride([1, s])
+            .with_padding([0, p]),
     ))
 }
 

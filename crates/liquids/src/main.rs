@@ -5,7 +5,7 @@ use clap::{Parser, Subcommand};
 mod cmd;
 mod progress;
 
-/// Teach machines to see liquids: simulate pouring, render it, make datasets, validate the solver.
+/// Teach machines to see liquids: simulate pouring, render it, make datasets, train and run the networks.
 #[derive(Parser)]
 #[command(name = "liquids", version, about)]
 struct Cli {
@@ -26,6 +26,10 @@ enum Command {
     Generate(cmd::generate::Args),
     /// Verify, repair or describe a dataset.
     Dataset(cmd::dataset::Args),
+    /// Train a network on a dataset split, or resume a run.
+    Train(cmd::train::Args),
+    /// Run a trained network on images, frames or a video.
+    Predict(cmd::predict::Args),
     /// Throughput measurements (not tests).
     Bench(cmd::bench::Args),
     /// Validate the liquid solver against experiments.
@@ -39,6 +43,8 @@ fn main() {
         Command::Render(a) => cmd::render::run(a, cli.quiet),
         Command::Generate(a) => cmd::generate::run(a, cli.quiet),
         Command::Dataset(a) => cmd::dataset::run(a, cli.quiet),
+        Command::Train(a) => cmd::train::run(a, cli.quiet),
+        Command::Predict(a) => cmd::predict::run(a, cli.quiet),
         Command::Bench(a) => cmd::bench::run(a, cli.quiet),
         Command::Validate(a) => cmd::validate::run(a, cli.quiet),
     };

@@ -15,6 +15,13 @@ pub struct Args {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Forward, training-step and streaming times of the networks, on the shapes that
+    /// `torch_nets.py bench` times (run both in the same session and compare).
+    Nets {
+        /// Device: flex (CPU), or cuda / wgpu when built with those features.
+        #[arg(long, default_value = "flex")]
+        device: String,
+    },
     /// Frames per second the training readers deliver from a dataset.
     Read {
         /// The dataset directory.
@@ -28,8 +35,109 @@ enum Command {
     },
 }
 
+fn median_ms(warm: usize, reps: usize, mut f: impl FnMut()) -> f64 {
+    let mut ts = Vec::new();
+    for i in 0..warm + reps {
+        let t = Instant::now();
+        f();
+        if i >= warm {
+            ts.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    ts.sort_by(|a, b| a.total_cmp(b));
+    ts[ts.len() / 2]
+}
+
+fn nets(device: &str) -> Result<()> {
+    use burn::optim::{AdamConfig, GradientsParams};
+    use burn::tensor::{Distribution, Int, Tensor};
+    use liquids_nets::inference::{LstmStream, MfStream};
+    use liquids_nets::loss::{weighted_loss, LossWeights};
+    use liquids_nets::{ModelKind, Net, NetConfig};
+    let dev = super::train::device(device)?;
+    let ad = dev.clone().autodiff();
+    let sync = |t: Tensor<4>| {
+        let _ = t
+            .slice(burn::tensor::s![0..1, 0..1, 0..1, 0..1])
+            .into_scalar::<f32>();
+    };
+    let cfg = |kind, window| NetConfig {
+        kind,
+        channels: 3,
+        layers: 5,
+        window,
+    };
+    println!(
+        "liquids-nets on {device}, {} threads (median ms; compare with torch_nets.py bench)",
+        rayon::current_num_threads()
+    );
+    dev.seed(0);
+    let Net::Cnn(cnn) = cfg(ModelKind::Cnn, 32).init(&dev) else {
+        unreachable!()
+    };
+    let x = Tensor::<4>::random([1, 3, 300, 400], Distribution::Default, &dev);
+    let ms = median_ms(2, 5, || sync(cnn.forward(x.clone())));
+    println!("cnn forward 1x3x300x400: {ms:.1} ms   [torch_nets.py bench --model cnn --height 300 --width 400: forward_ms]");
+    ad.seed(0);
+    let Net::Cnn(mut m) = cfg(ModelKind::Cnn, 32).init(&ad) else {
+        unreachable!()
+    };
+    let mut opt = AdamConfig::new().with_epsilon(1e-8).init();
+    let x = Tensor::<4>::random([4, 3, 152, 200], Distribution::Default, &ad);
+    let t: Tensor<3, Int> = Tensor::<3>::random([4, 152, 200], Distribution::Default, &ad)
+        .greater_elem(0.9)
+        .int();
+    let ms = median_ms(1, 3, || {
+        let loss = weighted_loss(m.forward(x.clone()), t.clone(), LossWeights::default());
+        let g = GradientsParams::from_grads(loss.backward(), &m);
+        m = opt.step(1e-4, m.clone(), g);
+        sync(m.fc1.weight.val().reshape([1, 1, 64, 32]));
+    });
+    println!("cnn train step 4x3x152x200: {ms:.1} ms   [--model cnn --batch 4 --height 152 --width 200: train_step_ms]");
+    let Net::MfCnn(mf) = cfg(ModelKind::MfCnn, 8).init(&dev) else {
+        unreachable!()
+    };
+    let x = Tensor::<5>::random([1, 8, 3, 152, 200], Distribution::Default, &dev);
+    let ms = median_ms(2, 5, || sync(mf.forward(x.clone())));
+    println!("mfcnn forward window 8 at 152x200: {ms:.1} ms   [--model mfcnn --window 8 --height 152 --width 200: forward_ms]");
+    let frame = Tensor::<4>::random([1, 3, 152, 200], Distribution::Default, &dev);
+    let mut stream = MfStream::new(&mf);
+    for _ in 0..8 {
+        sync(stream.push(frame.clone()));
+    }
+    let ms = median_ms(2, 5, || sync(stream.push(frame.clone())));
+    println!("mfcnn streaming, per new frame (window 8, 152x200): {ms:.1} ms   [no torch equivalent: torch recomputes the window]");
+    ad.seed(0);
+    let Net::Lstm(mut lm) = cfg(ModelKind::Lstm, 32).init(&ad) else {
+        unreachable!()
+    };
+    let mut opt = AdamConfig::new().with_epsilon(1e-8).init();
+    let x = Tensor::<5>::random([4, 1, 3, 152, 200], Distribution::Default, &ad);
+    let t: Tensor<3, Int> = Tensor::<3>::random([4, 152, 200], Distribution::Default, &ad)
+        .greater_elem(0.9)
+        .int();
+    let ms = median_ms(1, 3, || {
+        let logits = lm.forward(x.clone(), None).reshape([4, 2, 152, 200]);
+        let loss = weighted_loss(logits, t.clone(), LossWeights::default());
+        let g = GradientsParams::from_grads(loss.backward(), &lm);
+        lm = opt.step(1e-4, lm.clone(), g);
+        sync(lm.fc2.weight.val().reshape([1, 1, 64, 20]));
+    });
+    println!("lstm train step, 4 steps at 152x200: {ms:.1} ms   [--model lstm --steps 4 --height 152 --width 200: train_step_ms]");
+    let Net::Lstm(l) = cfg(ModelKind::Lstm, 32).init(&dev) else {
+        unreachable!()
+    };
+    let frame = Tensor::<4>::random([1, 3, 300, 400], Distribution::Default, &dev);
+    let mut stream = LstmStream::new(&l);
+    sync(stream.push(frame.clone()));
+    let ms = median_ms(2, 5, || sync(stream.push(frame.clone())));
+    println!("lstm streaming, per frame at 300x400: {ms:.1} ms   [--model lstm --steps 1 --height 300 --width 400: forward_ms]");
+    Ok(())
+}
+
 pub fn run(a: Args, _quiet: bool) -> Result<()> {
     match a.command {
+        Command::Nets { device } => nets(&device),
         Command::Read {
             dataset,
             workers,

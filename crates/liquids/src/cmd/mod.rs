@@ -3,6 +3,8 @@
 pub mod bench;
 pub mod dataset;
 pub mod generate;
+pub mod predict;
 pub mod render;
 pub mod simulate;
+pub mod train;
 pub mod validate;

@@ -1,0 +1,157 @@
+//! `liquids predict`: run a trained network on images, a folder of frames, or a video.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use burn::tensor::Tensor;
+use clap::Parser;
+use liquids_nets::inference::{image_tensor, LstmStream, MfStream};
+use liquids_nets::{checkpoint, npy, ModelKind, Net};
+
+#[derive(Parser)]
+pub struct Args {
+    /// A checkpoint: ours, a run directory (its latest), or one `torch_nets.py export` wrote.
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// The network kind, needed only for PyTorch files without our metadata.
+    #[arg(long)]
+    model: Option<String>,
+    /// An image, a folder of frames (in name order), or a video (decoded by ffmpeg).
+    #[arg(long)]
+    input: PathBuf,
+    /// Also write the raw logits as NumPy .npy files.
+    #[arg(long)]
+    npy: bool,
+    /// Device: flex (CPU), or cuda / wgpu when built with those features.
+    #[arg(long, default_value = "flex")]
+    device: String,
+    /// Output directory: NNNNNN.png liquid-probability maps (and .npy logits).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+fn frames_of(input: &Path, work: &Path) -> Result<Vec<PathBuf>> {
+    if input.is_dir() {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(input)
+            .with_context(|| format!("reading {}", input.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                    matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg")
+                })
+            })
+            .collect();
+        v.sort();
+        if v.is_empty() {
+            bail!("{}: no .png or .jpg frames", input.display());
+        }
+        return Ok(v);
+    }
+    let ext = input
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    if matches!(ext.as_str(), "png" | "jpg" | "jpeg") {
+        return Ok(vec![input.to_path_buf()]);
+    }
+    std::fs::create_dir_all(work).with_context(|| format!("creating {}", work.display()))?;
+    let o = std::process::Command::new("ffmpeg")
+        .args(["-v", "error", "-nostdin", "-i"])
+        .arg(input)
+        .arg(work.join("%06d.png"))
+        .output()
+        .with_context(|| format!("{}: decoding a video needs ffmpeg", input.display()))?;
+    if !o.status.success() {
+        bail!(
+            "{}: ffmpeg could not decode it: {}",
+            input.display(),
+            String::from_utf8_lossy(&o.stderr).trim()
+        );
+    }
+    frames_of(work, work)
+}
+
+pub fn run(a: Args, _quiet: bool) -> Result<()> {
+    let dev = super::train::device(&a.device)?;
+    let kind = a
+        .model
+        .as_deref()
+        .map(str::parse::<ModelKind>)
+        .transpose()
+        .context("--model")?;
+    let ckpt = if a.checkpoint.is_dir() {
+        let d = if a.checkpoint.join("weights.safetensors").exists() {
+            a.checkpoint.clone()
+        } else {
+            liquids_nets::training::latest_checkpoint(&a.checkpoint)?
+        };
+        d.join("weights.safetensors")
+    } else {
+        a.checkpoint.clone()
+    };
+    let net = checkpoint::load(&ckpt, None, kind, &dev)
+        .with_context(|| format!("loading {}", ckpt.display()))?;
+    let cfg = net.config();
+    if cfg.channels != 3 {
+        bail!(
+            "{}: a {}-channel (segmented-input) network cannot run on images",
+            ckpt.display(),
+            cfg.channels
+        );
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let frames = frames_of(&a.input, &a.out.join(".frames"))?;
+    let mut lstm = match &net {
+        Net::Lstm(m) => Some(LstmStream::new(m)),
+        _ => None,
+    };
+    let mut mf = match &net {
+        Net::MfCnn(m) => Some(MfStream::new(m)),
+        _ => None,
+    };
+    for (k, f) in frames.iter().enumerate() {
+        let img = image::open(f)
+            .with_context(|| format!("reading {}", f.display()))?
+            .to_rgb8();
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let n = w * h;
+        let mut v = vec![0f32; 3 * n];
+        for (i, p) in img.pixels().enumerate() {
+            for c in 0..3 {
+                v[c * n + i] = p[c] as f32 / 255.0;
+            }
+        }
+        let x = image_tensor(&cfg, 3, h, w, v, &dev).with_context(|| f.display().to_string())?;
+        let logits: Tensor<4> = match (&net, &mut lstm, &mut mf) {
+            (Net::Cnn(m), _, _) => m.forward(x),
+            (_, Some(s), _) => s.push(x),
+            (_, _, Some(s)) => s.push(x),
+            _ => unreachable!(),
+        };
+        let l = logits
+            .to_data()
+            .try_to_vec::<f32>()
+            .context("reading logits")?;
+        let prob: Vec<u8> = (0..n)
+            .map(|i| (255.0 / (1.0 + (l[i] - l[n + i]).exp())).round() as u8)
+            .collect();
+        let name = format!("{k:06}");
+        image::GrayImage::from_raw(w as u32, h as u32, prob)
+            .context("probability image")?
+            .save(a.out.join(format!("{name}.png")))
+            .context("writing probability map")?;
+        if a.npy {
+            npy::write(&a.out.join(format!("{name}.npy")), &[1, 2, h, w], &l)?;
+        }
+    }
+    let _ = std::fs::remove_dir_all(a.out.join(".frames"));
+    println!(
+        "{}: {} frames through the {} network into {}",
+        a.input.display(),
+        frames.len(),
+        cfg.kind,
+        a.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,152 @@
+//! `liquids train`: train a network on a dataset split, or resume a run.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use liquids_data::Experiment;
+use liquids_nets::training::{train, Task, TrainConfig};
+use liquids_nets::ModelKind;
+
+use crate::progress::bar;
+
+#[derive(Parser)]
+pub struct Args {
+    /// cnn, mfcnn or lstm.
+    #[arg(long, default_value = "cnn")]
+    model: String,
+    /// detection (visible liquid from RGB), tracking (all liquid from the segmented map) or
+    /// both (all liquid from RGB).
+    #[arg(long, default_value = "detection")]
+    task: String,
+    /// The dataset directory.
+    #[arg(long)]
+    dataset: Option<PathBuf>,
+    /// Experiment whose training part is used: e1, e2, e3, e4.
+    #[arg(long, default_value = "e1")]
+    split: String,
+    /// Train on 160x160 crops around liquid (pre-training).
+    #[arg(long)]
+    crops: bool,
+    /// Start from these weights (a run directory, checkpoint directory or .safetensors).
+    #[arg(long, value_name = "RUN_OR_CKPT")]
+    init: Option<PathBuf>,
+    /// Iterations (the paper: 61,000).
+    #[arg(long)]
+    iterations: Option<usize>,
+    /// Items per iteration (paper: 32 CNN, 1 MF-CNN, 5 LSTM-CNN).
+    #[arg(long)]
+    batch: Option<usize>,
+    /// MF-CNN window (32).
+    #[arg(long)]
+    window: Option<usize>,
+    /// LSTM unroll (32 detection, 160 tracking).
+    #[arg(long)]
+    unroll: Option<usize>,
+    /// Truncated back-propagation chunk for the LSTM (32).
+    #[arg(long)]
+    bptt: Option<usize>,
+    /// Adam learning rate.
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Seed of weights, data order and crops.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Checkpoint every N iterations.
+    #[arg(long, default_value_t = 500)]
+    checkpoint_every: usize,
+    /// Device: flex (CPU), or cuda / wgpu when built with those features.
+    #[arg(long, default_value = "flex")]
+    device: String,
+    /// Continue the run in this directory from its latest checkpoint.
+    #[arg(long, value_name = "RUN_DIR", conflicts_with = "out")]
+    resume: Option<PathBuf>,
+    /// The run directory.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// The device named on the command line.
+pub fn device(name: &str) -> Result<burn::tensor::Device> {
+    match name {
+        "flex" | "cpu" => Ok(burn::tensor::Device::flex()),
+        #[cfg(feature = "cuda")]
+        "cuda" => Ok(burn::tensor::Device::cuda(0)),
+        #[cfg(feature = "wgpu")]
+        "wgpu" => Ok(burn::tensor::Device::wgpu(
+            burn::tensor::DeviceKind::DefaultDevice,
+        )),
+        _ => bail!(
+            "--device {name}: this build has flex (CPU){}{}",
+            if cfg!(feature = "cuda") { ", cuda" } else { "" },
+            if cfg!(feature = "wgpu") { ", wgpu" } else { "" }
+        ),
+    }
+}
+
+pub fn run(a: Args, quiet: bool) -> Result<()> {
+    let dev = device(&a.device)?;
+    let pb = bar(0, "it", quiet);
+    pb.set_prefix("train");
+    let mut progress = |m: &liquids_nets::training::Metric| {
+        pb.set_position(m.iteration as u64);
+        pb.set_message(format!("loss {:.4}  {:.2} it/s", m.loss, m.its_per_s));
+    };
+    let (run, state) = if let Some(run) = &a.resume {
+        let cfg: TrainConfig = serde_json::from_str(
+            &std::fs::read_to_string(run.join("config.json"))
+                .with_context(|| format!("reading {}/config.json", run.display()))?,
+        )
+        .with_context(|| format!("{}/config.json", run.display()))?;
+        pb.set_length(a.iterations.unwrap_or(cfg.iterations) as u64);
+        let s = train(None, run, true, a.iterations, &dev, &mut progress)
+            .with_context(|| format!("resuming {}", run.display()))?;
+        (run.clone(), s)
+    } else {
+        let Some(out) = &a.out else {
+            bail!("--out RUN_DIR (or --resume RUN_DIR) is required")
+        };
+        let Some(dataset) = &a.dataset else {
+            bail!("--dataset is required")
+        };
+        let kind: ModelKind = a.model.parse().context("--model")?;
+        let task: Task = a.task.parse().context("--task")?;
+        let split: Experiment = a.split.parse().context("--split")?;
+        let mut cfg = TrainConfig::paper(kind, task, dataset.clone(), split);
+        cfg.crop = a.crops.then_some(160);
+        cfg.init = a.init.clone();
+        cfg.seed = a.seed;
+        cfg.checkpoint_every = a.checkpoint_every;
+        if let Some(v) = a.iterations {
+            cfg.iterations = v;
+        }
+        if let Some(v) = a.batch {
+            cfg.batch = v;
+        }
+        if let Some(v) = a.window {
+            cfg.net.window = v;
+        }
+        if let Some(v) = a.unroll {
+            cfg.unroll = v;
+        }
+        if let Some(v) = a.bptt {
+            cfg.bptt = v;
+        }
+        if let Some(v) = a.lr {
+            cfg.lr = v;
+        }
+        pb.set_length(cfg.iterations as u64);
+        let s = train(Some(&cfg), out, false, None, &dev, &mut progress)
+            .with_context(|| format!("training into {}", out.display()))?;
+        (out.clone(), s)
+    };
+    pb.finish_and_clear();
+    println!(
+        "{}: {} iterations, last loss {:.5}; latest checkpoint {}",
+        run.display(),
+        state.iteration,
+        state.loss,
+        liquids_nets::training::latest_checkpoint(&run)?.display()
+    );
+    Ok(())
+}
