@@ -566,7 +566,7 @@ mod tests {
         for seed in 0..20 {
             let c = crop_near_liquid(&s, 160, &mut ChaCha8Rng::seed_from_u64(seed));
             assert_eq!((c.width, c.height), (160, 160));
-            assert!(c.target.iter().any(|&t| t == 1));
+            assert!(c.target.contains(&1));
             // Pixel values are the source's, row by row.
             let x0 = c.input[0] as u32 % w;
             let y0 = c.input[0] as u32 / w;

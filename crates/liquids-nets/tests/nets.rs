@@ -195,3 +195,19 @@ fn streaming_equals_the_batch_networks() {
     }
     assert!(max_abs_diff(&want, &last) < 1e-5);
 }
+
+#[test]
+fn wrong_channels_or_too_small_inputs_are_refused_clearly() {
+    use liquids_nets::inference::image_tensor;
+    let dev = Device::flex();
+    let cfg = NetConfig::default();
+    let e = image_tensor(&cfg, 4, 30, 40, vec![0.0; 4 * 30 * 40], &dev)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("4 channels") && e.contains("takes 3"), "{e}");
+    let e = image_tensor(&cfg, 3, 4, 40, vec![0.0; 3 * 4 * 40], &dev)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("too small"), "{e}");
+    assert!(image_tensor(&cfg, 3, 30, 40, vec![0.0; 3 * 30 * 40], &dev).is_ok());
+}
