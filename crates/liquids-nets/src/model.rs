@@ -7,8 +7,6 @@ use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::PaddingConfig2d;
 use burn::tensor::activation::{relu, sigmoid, softmax, tanh};
-use burn::tensor::module::max_pool2d;
-use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{s, Device, Tensor};
 use serde::{Deserialize, Serialize};
 
@@ -139,25 +137,125 @@ fn conv(cin: usize, cout: usize, k: usize, device: &Device) -> Conv2d {
         .init(device)
 }
 
-/// Max-pool with kernel `k`, stride `s`, padding `k / 2` (padded with -inf), then ReLU.
+/// Max-pool with kernel `k`, stride `s`, padding `k / 2` (padded with -inf), then ReLU,
+/// exactly as PyTorch's `relu(max_pool2d(x, k, s, k // 2))`.
 ///
-/// The `k x k` maximum is separable: a `k x 1` pool (stride `s` down the rows) then a `1 x k`
-/// pool (stride `s` along them) give exactly the same values with `2k` instead of `k^2`
-/// comparisons per output (17x17: 34 instead of 289).
+/// The `k x k` maximum is separable, and a 1-D running maximum over `k` takes
+/// `ceil(log2 k) + 1` element-wise maxima of shifted views (windows of 1, 2, 4, ... then two
+/// overlapping ones), so the whole pool costs a few passes over the map whatever `k`
+/// (17x17: 10 passes instead of 289 comparisons per output).
 pub fn pool_relu(x: Tensor<4>, k: usize, s: usize) -> Tensor<4> {
+    relu(max_1d(max_1d(x, 2, k, s), 3, k, s))
+}
+
+/// [`max_1d`] for stride 2 and odd `k`: the padded axis is split into its even and odd
+/// entries first (half the size each), and output `i` is the maximum of even entries
+/// `i..=i + k/2` and odd entries `i..i + k/2`, so every maximum runs on half-size maps.
+fn max_1d_stride2(x: Tensor<4>, dim: usize, k: usize) -> Tensor<4> {
     let p = k / 2;
-    let rows = max_pool2d(
-        x,
-        MaxPoolOptions::new([k, 1])
-            .with_stride([s, 1])
-            .with_padding([p, 0]),
+    let dims = x.dims();
+    let device = x.device();
+    let n = dims[dim];
+    let count = (n + 2 * p - k) / 2 + 1;
+    let len = n + 2 * p;
+    let total = 2 * (count + p); // even entries 0..count+p, odd entries 0..count+p
+    let mut front = dims;
+    front[dim] = p;
+    let mut back = dims;
+    back[dim] = total - len + p;
+    let padded = Tensor::cat(
+        vec![
+            Tensor::full(front, f32::NEG_INFINITY, &device),
+            x,
+            Tensor::full(back, f32::NEG_INFINITY, &device),
+        ],
+        dim,
     );
-    relu(max_pool2d(
-        rows,
-        MaxPoolOptions::new([1, k])
-            .with_stride([1, s])
-            .with_padding([0, p]),
-    ))
+    let d = padded.dims();
+    let half = total / 2;
+    let (split, keep): ([usize; 5], [usize; 4]) = if dim == 2 {
+        ([d[0], d[1], half, 2, d[3]], [d[0], d[1], half, d[3]])
+    } else {
+        ([d[0], d[1], d[2], half, 2], [d[0], d[1], d[2], half])
+    };
+    let pairs = padded.reshape(split);
+    let even = pairs.clone().narrow(dim + 1, 0, 1).reshape(keep);
+    let odd = pairs.narrow(dim + 1, 1, 1).reshape(keep);
+    let mut m = even.clone().narrow(dim, 0, count);
+    for j in 1..=p {
+        m = m.max_pair(even.clone().narrow(dim, j, count));
+    }
+    for j in 0..p {
+        m = m.max_pair(odd.clone().narrow(dim, j, count));
+    }
+    m
+}
+
+/// Running maximum over windows of `k` along `dim`, padded by `k / 2` with -inf on both
+/// sides, taking every `s`-th window (PyTorch's output length `(n + 2p - k) / s + 1`).
+fn max_1d(x: Tensor<4>, dim: usize, k: usize, s: usize) -> Tensor<4> {
+    if k == 1 && s == 1 {
+        return x;
+    }
+    if s == 2 && k % 2 == 1 {
+        return max_1d_stride2(x, dim, k);
+    }
+    let p = k / 2;
+    let dims = x.dims();
+    let device = x.device();
+    let n = dims[dim];
+    let mut pad_shape = dims;
+    pad_shape[dim] = p;
+    let padded = if p > 0 {
+        let pad = Tensor::<4>::full(pad_shape, f32::NEG_INFINITY, &device);
+        Tensor::cat(vec![pad.clone(), x, pad], dim)
+    } else {
+        x
+    };
+    let len = n + 2 * p;
+    // m holds the maxima of windows of `w` starting at 0..len-w+1.
+    let (mut m, mut w) = (padded, 1usize);
+    while 2 * w <= k {
+        let l = len - w + 1;
+        m = m
+            .clone()
+            .narrow(dim, 0, l - w)
+            .max_pair(m.narrow(dim, w, l - w));
+        w *= 2;
+    }
+    if w < k {
+        // Two windows of `w` at offsets 0 and k - w cover a window of k.
+        let l = len - w + 1;
+        let out = l - (k - w);
+        m = m
+            .clone()
+            .narrow(dim, 0, out)
+            .max_pair(m.narrow(dim, k - w, out));
+    }
+    if s == 1 {
+        return m;
+    }
+    // Every s-th window: view the axis as [count, s] and keep the first of each pair.
+    let count = (len - k) / s + 1;
+    let have = len - k + 1;
+    let m = if have >= s * count {
+        m.narrow(dim, 0, s * count)
+    } else {
+        let mut fill = m.dims();
+        fill[dim] = s * count - have;
+        Tensor::cat(vec![m, Tensor::full(fill, f32::NEG_INFINITY, &device)], dim)
+    };
+    let d = m.dims();
+    let mut split = [d[0], d[1], d[2], d[3], 1];
+    let mut keep = d;
+    keep[dim] = count;
+    if dim == 2 {
+        split = [d[0], d[1], count, s, d[3]];
+    } else {
+        split[3] = count;
+        split[4] = s;
+    }
+    m.reshape(split).narrow(dim + 1, 0, 1).reshape(keep)
 }
 
 /// conv -> max-pool (same kernel; stride 2 for the first two, else 1) -> ReLU, per layer.
@@ -436,6 +534,41 @@ impl Net {
                 Net::MfCnn(m) => m.window(),
                 _ => NetConfig::default().window,
             },
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::module::max_pool2d;
+    use burn::tensor::ops::MaxPoolOptions;
+    use burn::tensor::Distribution;
+
+    #[test]
+    fn the_separable_pool_equals_the_library_pool() {
+        let dev = Device::flex();
+        for (k, s, h, w) in [
+            (5, 2, 21, 30),
+            (5, 1, 9, 11),
+            (17, 1, 12, 9),
+            (17, 1, 30, 40),
+            (5, 2, 4, 5),
+        ] {
+            let x = Tensor::<4>::random([2, 3, h, w], Distribution::Normal(0.0, 1.0), &dev);
+            let want = relu(max_pool2d(
+                x.clone(),
+                MaxPoolOptions::new([k, k])
+                    .with_stride([s, s])
+                    .with_padding([k / 2, k / 2]),
+            ));
+            let got = pool_relu(x, k, s);
+            assert_eq!(got.dims(), want.dims(), "k {k} s {s} {h}x{w}");
+            let (a, b) = (
+                got.to_data().try_to_vec::<f32>().unwrap(),
+                want.to_data().try_to_vec::<f32>().unwrap(),
+            );
+            assert_eq!(a, b, "k {k} s {s} {h}x{w}");
         }
     }
 }
