@@ -12,23 +12,39 @@ use crate::model::{ModelKind, Net, NetConfig};
 use crate::weights::{self, Named, Weights};
 use crate::{Error, Result};
 
+/// The dotted parameter path while walking a module (`trunk.convs.0.weight`).
+#[derive(Default)]
+struct ParamPath(Vec<String>);
+
+impl ParamPath {
+    fn enter(&mut self, name: &str, container_type: &str) {
+        // The enum variant (`Net::Cnn`) is not part of the reference's names.
+        if !container_type.starts_with("Enum:") {
+            self.0.push(name.to_string());
+        }
+    }
+    fn exit(&mut self, container_type: &str) {
+        if !container_type.starts_with("Enum:") {
+            self.0.pop();
+        }
+    }
+    fn name(&self) -> String {
+        self.0.join(".")
+    }
+}
+
 #[derive(Default)]
 struct Dump {
-    path: Vec<String>,
+    path: ParamPath,
     out: Weights,
 }
 
 impl ModuleVisitor for Dump {
     fn enter_module(&mut self, name: &str, container_type: &str) {
-        // The enum variant (`Net::Cnn`) is not part of the reference's names.
-        if !container_type.starts_with("Enum:") {
-            self.path.push(name.to_string());
-        }
+        self.path.enter(name, container_type);
     }
     fn exit_module(&mut self, _name: &str, container_type: &str) {
-        if !container_type.starts_with("Enum:") {
-            self.path.pop();
-        }
+        self.path.exit(container_type);
     }
     fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
         let t = p.val();
@@ -38,7 +54,7 @@ impl ModuleVisitor for Dump {
             .try_to_vec::<f32>()
             .unwrap_or_default();
         self.out.insert(
-            self.path.join("."),
+            self.path.name(),
             Named {
                 shape: t.dims().to_vec(),
                 values,
@@ -48,23 +64,19 @@ impl ModuleVisitor for Dump {
 }
 
 struct Load<'a> {
-    path: Vec<String>,
+    path: ParamPath,
     w: &'a Weights,
 }
 
 impl ModuleMapper for Load<'_> {
     fn enter_module(&mut self, name: &str, container_type: &str) {
-        if !container_type.starts_with("Enum:") {
-            self.path.push(name.to_string());
-        }
+        self.path.enter(name, container_type);
     }
     fn exit_module(&mut self, _name: &str, container_type: &str) {
-        if !container_type.starts_with("Enum:") {
-            self.path.pop();
-        }
+        self.path.exit(container_type);
     }
     fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
-        let Some(t) = self.w.get(&self.path.join(".")) else {
+        let Some(t) = self.w.get(&self.path.name()) else {
             return param;
         };
         let require_grad = param.is_require_grad();
@@ -104,7 +116,7 @@ pub fn load_weights(net: Net, w: &Weights, path: &Path) -> Result<Net> {
         .collect();
     weights::check(path, w, &expected)?;
     Ok(net.map(&mut Load {
-        path: Vec::new(),
+        path: ParamPath::default(),
         w,
     }))
 }
