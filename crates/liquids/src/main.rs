@@ -30,6 +30,8 @@ enum Command {
     Train(cmd::train::Args),
     /// Run a trained network on images, frames or a video.
     Predict(cmd::predict::Args),
+    /// Score liquid-probability maps against labels: precision and recall at slack.
+    Eval(cmd::eval::Args),
     /// Throughput measurements (not tests).
     Bench(cmd::bench::Args),
     /// Validate the liquid solver against experiments.
@@ -45,6 +47,7 @@ fn main() {
         Command::Dataset(a) => cmd::dataset::run(a, cli.quiet),
         Command::Train(a) => cmd::train::run(a, cli.quiet),
         Command::Predict(a) => cmd::predict::run(a, cli.quiet),
+        Command::Eval(a) => cmd::eval::run(a, cli.quiet),
         Command::Bench(a) => cmd::bench::run(a, cli.quiet),
         Command::Validate(a) => cmd::validate::run(a, cli.quiet),
     };

@@ -15,6 +15,15 @@ pub struct Args {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Time of the slack precision/recall metric (5 slack levels x 101 thresholds) over
+    /// frames in memory, the truth taken from a dataset's label files (repeated as needed).
+    Eval {
+        /// A folder of label PNGs.
+        labels: PathBuf,
+        /// Frames to score.
+        #[arg(long, default_value_t = 1000)]
+        frames: usize,
+    },
     /// Forward, training-step and streaming times of the networks, on the shapes that
     /// `torch_nets.py bench` times (run both in the same session and compare).
     Nets {
@@ -138,6 +147,48 @@ fn nets(device: &str) -> Result<()> {
 pub fn run(a: Args, _quiet: bool) -> Result<()> {
     match a.command {
         Command::Nets { device } => nets(&device),
+        Command::Eval { labels, frames } => {
+            use liquids_eval::score::{read_truth, Task};
+            let mut files: Vec<PathBuf> = std::fs::read_dir(&labels)
+                .with_context(|| format!("reading {}", labels.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|e| e == "png"))
+                .collect();
+            files.sort();
+            anyhow::ensure!(!files.is_empty(), "{}: no label PNGs", labels.display());
+            let truths: Vec<(usize, usize, Vec<bool>)> = files
+                .iter()
+                .map(|f| read_truth(f, Task::Tracking))
+                .collect::<liquids_eval::Result<_>>()?;
+            let data: Vec<(Vec<f32>, Vec<bool>, usize, usize)> = (0..frames)
+                .map(|k| {
+                    let (w, h, t) = &truths[k % truths.len()];
+                    // A plausible prediction: high on the truth shifted by 2 px, graded noise elsewhere.
+                    let p = (0..w * h)
+                        .map(|i| {
+                            let j = i.saturating_sub(2);
+                            let base = if t[j] { 0.8 } else { 0.05 };
+                            (base + 0.2 * (((i * 2654435761 + k * 97) % 1000) as f32 / 1000.0))
+                                .min(1.0)
+                        })
+                        .collect();
+                    (p, t.clone(), *w, *h)
+                })
+                .collect();
+            let (w, h) = (data[0].2, data[0].3);
+            let t = Instant::now();
+            let mut acc = liquids_eval::Accumulator::new(&liquids_eval::DEFAULT_SLACKS);
+            acc.add_all(&data);
+            let secs = t.elapsed().as_secs_f64();
+            let liquid: u64 = acc.counts[0].truth;
+            println!(
+                "{frames} frames of {w}x{h} ({:.2} % liquid), 5 slack levels x 101 thresholds: {secs:.2} s ({:.1} ms/frame, {} threads)",
+                100.0 * liquid as f64 / (frames * w * h) as f64,
+                1e3 * secs / frames as f64,
+                rayon::current_num_threads()
+            );
+            Ok(())
+        }
         Command::Read {
             dataset,
             workers,

@@ -25,7 +25,8 @@ pub struct Args {
     /// Device: flex (CPU), or cuda / wgpu when built with those features.
     #[arg(long, default_value = "flex")]
     device: String,
-    /// Output directory: NNNNNN.png liquid-probability maps (and .npy logits).
+    /// Output directory: a liquid-probability PNG per input frame, named after it (and .npy
+    /// logits); video frames are numbered NNNNNN.
     #[arg(long)]
     out: PathBuf,
 }
@@ -136,7 +137,10 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
         let prob: Vec<u8> = (0..n)
             .map(|i| (255.0 / (1.0 + (l[i] - l[n + i]).exp())).round() as u8)
             .collect();
-        let name = format!("{k:06}");
+        let name = f
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| format!("{k:06}"));
         image::GrayImage::from_raw(w as u32, h as u32, prob)
             .context("probability image")?
             .save(a.out.join(format!("{name}.png")))

@@ -1,0 +1,376 @@
+//! Pixel precision and recall at slack, for all thresholds in one pass per frame.
+//!
+//! For a threshold `t`, `P = {p >= t}` and `G` the ground truth: a predicted pixel is correct
+//! when its Euclidean distance to the nearest pixel of `G` is at most the slack `n`; a truth
+//! pixel is found when its distance to the nearest pixel of `P` is at most `n`. Counts are
+//! summed over frames before dividing (micro-average). Thresholds are `k / 100`, `k = 0..=100`.
+//!
+//! One pass per frame: probabilities are binned (bin `b` = the largest `k` with `k/100 <= p`);
+//! `correct` counts the bins of pixels within `n` of `G` (one distance transform of `G` per
+//! frame, shared by all slack levels); a truth pixel is found at every `k` up to the largest
+//! bin within `n` of it, so `found` counts those maxima. Cumulative sums give every threshold.
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::edt::squared_distance;
+
+/// Number of thresholds (0.00 to 1.00 in steps of 0.01).
+pub const THRESHOLDS: usize = 101;
+
+/// The default slack levels (pixels).
+pub const DEFAULT_SLACKS: [f64; 5] = [0.0, 1.0, 2.0, 4.0, 8.0];
+
+/// The threshold of index `k`.
+pub fn threshold(k: usize) -> f64 {
+    k as f64 / 100.0
+}
+
+/// Bin of a probability: the largest `k` with `k / 100 <= p` (0 for p <= 0, 100 for p >= 1).
+pub fn bin(p: f64) -> usize {
+    if p.is_nan() || p <= 0.0 {
+        return 0;
+    }
+    let mut k = ((p * 100.0).floor() as usize).min(100);
+    while k < 100 && threshold(k + 1) <= p {
+        k += 1;
+    }
+    while k > 0 && threshold(k) > p {
+        k -= 1;
+    }
+    k
+}
+
+/// Counts at one slack level, per threshold index.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Counts {
+    /// Slack (pixels).
+    pub slack: f64,
+    /// Predicted pixels within the slack of the truth, per threshold.
+    pub correct: Vec<u64>,
+    /// Predicted pixels, per threshold.
+    pub predicted: Vec<u64>,
+    /// Truth pixels within the slack of a prediction, per threshold.
+    pub found: Vec<u64>,
+    /// Truth pixels.
+    pub truth: u64,
+}
+
+impl Counts {
+    fn new(slack: f64) -> Counts {
+        Counts {
+            slack,
+            correct: vec![0; THRESHOLDS],
+            predicted: vec![0; THRESHOLDS],
+            found: vec![0; THRESHOLDS],
+            truth: 0,
+        }
+    }
+
+    fn add(&mut self, o: &Counts) {
+        for k in 0..THRESHOLDS {
+            self.correct[k] += o.correct[k];
+            self.predicted[k] += o.predicted[k];
+            self.found[k] += o.found[k];
+        }
+        self.truth += o.truth;
+    }
+
+    /// Precision at threshold `k`; `None` when nothing is predicted.
+    pub fn precision(&self, k: usize) -> Option<f64> {
+        (self.predicted[k] > 0).then(|| self.correct[k] as f64 / self.predicted[k] as f64)
+    }
+
+    /// Recall at threshold `k`; `None` when there is no truth.
+    pub fn recall(&self, k: usize) -> Option<f64> {
+        (self.truth > 0).then(|| self.found[k] as f64 / self.truth as f64)
+    }
+
+    /// F1 at threshold `k` when both are defined.
+    pub fn f1(&self, k: usize) -> Option<f64> {
+        let (p, r) = (self.precision(k)?, self.recall(k)?);
+        Some(if p + r > 0.0 {
+            2.0 * p * r / (p + r)
+        } else {
+            0.0
+        })
+    }
+}
+
+/// Counts of one frame at each slack, from per-bin histograms.
+fn frame_counts(
+    prob: &[f32],
+    truth: &[bool],
+    width: usize,
+    height: usize,
+    slacks: &[f64],
+) -> Vec<Counts> {
+    let bins: Vec<u8> = prob.iter().map(|&p| bin(p as f64) as u8).collect();
+    let d2 = squared_distance(truth, width, height);
+    let mut all = [0u64; THRESHOLDS];
+    for &b in &bins {
+        all[b as usize] += 1;
+    }
+    let truth_px: Vec<usize> = truth
+        .iter()
+        .enumerate()
+        .filter(|(_, &t)| t)
+        .map(|(i, _)| i)
+        .collect();
+    slacks
+        .iter()
+        .map(|&s| {
+            let mut c = Counts::new(s);
+            let s2 = s * s;
+            let mut hc = [0u64; THRESHOLDS];
+            for (i, &b) in bins.iter().enumerate() {
+                if d2[i] <= s2 {
+                    hc[b as usize] += 1;
+                }
+            }
+            // Disk offsets of radius s.
+            let r = s.floor() as i64;
+            let disk: Vec<(i64, i64)> = (-r..=r)
+                .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
+                .filter(|(dx, dy)| ((dx * dx + dy * dy) as f64) <= s2)
+                .collect();
+            let mut hf = [0u64; THRESHOLDS];
+            let mut none = 0u64;
+            for &i in &truth_px {
+                let (x, y) = ((i % width) as i64, (i / width) as i64);
+                let mut best: i64 = -1;
+                for &(dx, dy) in &disk {
+                    let (u, v) = (x + dx, y + dy);
+                    if u >= 0 && v >= 0 && (u as usize) < width && (v as usize) < height {
+                        best = best.max(bins[v as usize * width + u as usize] as i64);
+                    }
+                }
+                if best >= 0 {
+                    hf[best as usize] += 1;
+                } else {
+                    none += 1;
+                }
+            }
+            let _ = none;
+            // Cumulative from the top: a pixel of bin b counts for every k <= b.
+            let (mut a, mut cc, mut ff) = (0u64, 0u64, 0u64);
+            for k in (0..THRESHOLDS).rev() {
+                a += all[k];
+                cc += hc[k];
+                ff += hf[k];
+                c.predicted[k] = a;
+                c.correct[k] = cc;
+                c.found[k] = ff;
+            }
+            c.truth = truth_px.len() as u64;
+            c
+        })
+        .collect()
+}
+
+/// Counts over many frames.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Accumulator {
+    /// Per slack level.
+    pub counts: Vec<Counts>,
+    /// Frames added.
+    pub frames: usize,
+}
+
+impl Accumulator {
+    /// Empty counts at `slacks`.
+    pub fn new(slacks: &[f64]) -> Accumulator {
+        Accumulator {
+            counts: slacks.iter().map(|&s| Counts::new(s)).collect(),
+            frames: 0,
+        }
+    }
+
+    /// Adds one frame: probabilities in `[0, 1]` and the truth mask, row-major `width x height`.
+    pub fn add(&mut self, prob: &[f32], truth: &[bool], width: usize, height: usize) {
+        let slacks: Vec<f64> = self.counts.iter().map(|c| c.slack).collect();
+        for (c, f) in self
+            .counts
+            .iter_mut()
+            .zip(frame_counts(prob, truth, width, height, &slacks))
+        {
+            c.add(&f);
+        }
+        self.frames += 1;
+    }
+
+    /// Adds frames in parallel (sums are integers, so the result does not depend on the order).
+    pub fn add_all(&mut self, frames: &[(Vec<f32>, Vec<bool>, usize, usize)]) {
+        let slacks: Vec<f64> = self.counts.iter().map(|c| c.slack).collect();
+        let per: Vec<Vec<Counts>> = frames
+            .par_iter()
+            .map(|(p, t, w, h)| frame_counts(p, t, *w, *h, &slacks))
+            .collect();
+        for f in per {
+            for (c, x) in self.counts.iter_mut().zip(&f) {
+                c.add(x);
+            }
+            self.frames += 1;
+        }
+    }
+
+    /// Merges another accumulator of the same slack levels.
+    pub fn merge(&mut self, o: &Accumulator) {
+        for (c, x) in self.counts.iter_mut().zip(&o.counts) {
+            c.add(x);
+        }
+        self.frames += o.frames;
+    }
+}
+
+/// The summary of one slack level.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SlackSummary {
+    /// Slack (pixels).
+    pub slack: f64,
+    /// Best F1 over the thresholds, and its threshold; `None` when undefined everywhere.
+    pub best_f1: Option<f64>,
+    /// Threshold of the best F1.
+    pub best_threshold: Option<f64>,
+    /// Average precision: sum over thresholds of precision x the recall gained.
+    pub average_precision: Option<f64>,
+    /// Precision at t = 0.5.
+    pub precision_at_half: Option<f64>,
+    /// Recall at t = 0.5.
+    pub recall_at_half: Option<f64>,
+    /// Truth pixels.
+    pub truth_pixels: u64,
+}
+
+impl Counts {
+    /// The summary.
+    pub fn summary(&self) -> SlackSummary {
+        let mut best: Option<(f64, usize)> = None;
+        for k in 0..THRESHOLDS {
+            if let Some(f) = self.f1(k) {
+                if best.is_none_or(|(b, _)| f > b) {
+                    best = Some((f, k));
+                }
+            }
+        }
+        // Recall falls as the threshold rises; step-integrate precision over recall.
+        let ap = (self.truth > 0).then(|| {
+            let mut ap = 0.0;
+            for k in 0..THRESHOLDS {
+                let r = self.recall(k).unwrap_or(0.0);
+                let r_next = if k + 1 < THRESHOLDS {
+                    self.recall(k + 1).unwrap_or(0.0)
+                } else {
+                    0.0
+                };
+                ap += (r - r_next) * self.precision(k).unwrap_or(0.0);
+            }
+            ap
+        });
+        SlackSummary {
+            slack: self.slack,
+            best_f1: best.map(|b| b.0),
+            best_threshold: best.map(|b| threshold(b.1)),
+            average_precision: ap,
+            precision_at_half: self.precision(50),
+            recall_at_half: self.recall(50),
+            truth_pixels: self.truth,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mask(w: usize, h: usize, on: &[(usize, usize)]) -> Vec<bool> {
+        let mut m = vec![false; w * h];
+        for &(x, y) in on {
+            m[y * w + x] = true;
+        }
+        m
+    }
+
+    #[test]
+    fn bins_are_exact_at_the_thresholds() {
+        assert_eq!(bin(0.0), 0);
+        assert_eq!(bin(0.5), 50);
+        assert_eq!(bin(0.499_999), 49);
+        assert_eq!(bin(1.0), 100);
+        assert_eq!(bin(0.07), 7);
+        for v in 0..=255u32 {
+            let p = v as f64 / 255.0;
+            let k = bin(p);
+            assert!(threshold(k) <= p && (k == 100 || threshold(k + 1) > p));
+        }
+    }
+
+    #[test]
+    fn hand_made_masks_give_the_known_counts() {
+        // 10x5 frame; truth: a horizontal segment (2,2)-(4,2). Prediction p = 0.9 at (2,2),
+        // (6,2) and (2,4); 0.3 at (4,2); 0 elsewhere.
+        let (w, h) = (10, 5);
+        let truth = mask(w, h, &[(2, 2), (3, 2), (4, 2)]);
+        let mut prob = vec![0f32; w * h];
+        prob[2 * w + 2] = 0.9;
+        prob[2 * w + 6] = 0.9;
+        prob[4 * w + 2] = 0.9;
+        prob[2 * w + 4] = 0.3;
+        let mut acc = Accumulator::new(&[0.0, 1.0, 2.0]);
+        acc.add(&prob, &truth, w, h);
+        let [s0, s1, s2] = [&acc.counts[0], &acc.counts[1], &acc.counts[2]];
+        let k = 50; // t = 0.5: P = {(2,2), (6,2), (2,4)}
+        assert_eq!(
+            (s0.predicted[k], s0.correct[k], s0.found[k], s0.truth),
+            (3, 1, 1, 3)
+        );
+        // Slack 1: (6,2) is 2 from (4,2), (2,4) is 2 from (2,2): still 1 correct; found: (2,2)
+        // and (3,2) (1 from (2,2)); (4,2) is 2 from the nearest prediction.
+        assert_eq!((s1.correct[k], s1.found[k]), (1, 2));
+        // Slack 2: all three correct, all three found.
+        assert_eq!((s2.correct[k], s2.found[k]), (3, 3));
+        // t = 0.3 adds (4,2): at slack 0 two correct of four, two found.
+        assert_eq!((s0.predicted[30], s0.correct[30], s0.found[30]), (4, 2, 2));
+        // t = 0: every pixel predicted.
+        assert_eq!(s0.predicted[0], 50);
+        assert_eq!(s0.precision(k), Some(1.0 / 3.0));
+        assert_eq!(s2.recall(k), Some(1.0));
+    }
+
+    #[test]
+    fn empty_prediction_or_truth_are_undefined_not_zero() {
+        let (w, h) = (6, 4);
+        let mut acc = Accumulator::new(&[0.0, 2.0]);
+        acc.add(&vec![0.0; w * h], &mask(w, h, &[(1, 1)]), w, h);
+        let c = &acc.counts[1];
+        assert_eq!(c.precision(50), None, "nothing predicted at t = 0.5");
+        assert_eq!(c.recall(50), Some(0.0));
+        let mut acc = Accumulator::new(&[0.0]);
+        acc.add(&vec![0.8; w * h], &vec![false; w * h], w, h);
+        let c = &acc.counts[0];
+        assert_eq!(c.recall(50), None, "no truth");
+        assert_eq!(c.precision(50), Some(0.0));
+        assert_eq!(c.summary().average_precision, None);
+    }
+
+    #[test]
+    fn parallel_accumulation_equals_sequential() {
+        let (w, h) = (20, 15);
+        let frames: Vec<(Vec<f32>, Vec<bool>, usize, usize)> = (0..8)
+            .map(|f| {
+                let p = (0..w * h)
+                    .map(|i| ((i * 7 + f * 13) % 101) as f32 / 100.0)
+                    .collect();
+                let t = (0..w * h).map(|i| (i + f) % 17 == 0).collect();
+                (p, t, w, h)
+            })
+            .collect();
+        let mut a = Accumulator::new(&DEFAULT_SLACKS);
+        for (p, t, w, h) in &frames {
+            a.add(p, t, *w, *h);
+        }
+        let mut b = Accumulator::new(&DEFAULT_SLACKS);
+        b.add_all(&frames);
+        assert_eq!(a, b);
+    }
+}
