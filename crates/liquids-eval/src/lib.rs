@@ -3,6 +3,7 @@
 
 pub mod edt;
 pub mod metric;
+pub mod network;
 pub mod score;
 
 pub use metric::{Accumulator, Counts, SlackSummary, DEFAULT_SLACKS, THRESHOLDS};

@@ -8,13 +8,27 @@ use liquids_eval::score::{pair_files, score_pairs, write_report, Task};
 
 #[derive(Parser)]
 pub struct Args {
-    /// Folder of predictions: per label X.png, X.png (8/16-bit grey probability) or X.npy.
+    /// A training run directory (its latest checkpoint) to evaluate on --dataset.
+    #[arg(long, conflicts_with_all = ["predictions", "checkpoint"])]
+    run: Option<PathBuf>,
+    /// A checkpoint (.safetensors, ours or PyTorch's) to evaluate on --dataset.
+    #[arg(long, conflicts_with = "predictions")]
+    checkpoint: Option<PathBuf>,
+    /// The dataset whose test split is scored (with --run or --checkpoint).
     #[arg(long)]
-    predictions: PathBuf,
+    dataset: Option<PathBuf>,
+    /// Experiment whose test part is scored: e1, e2, e3, e4.
+    #[arg(long, default_value = "e1")]
+    split: String,
+    /// Folder of predictions: per label X.png, X.png (8/16-bit grey probability) or X.npy.
+    #[arg(long, requires = "labels")]
+    predictions: Option<PathBuf>,
     /// Folder of label PNGs (our RGBA convention).
     #[arg(long)]
-    labels: PathBuf,
-    /// detection (visible liquid, A = 255) or tracking (all liquid, B = 255).
+    labels: Option<PathBuf>,
+    /// detection (visible liquid, A = 255), tracking (all liquid from the segmented map; with a
+    /// network) or both (all liquid from RGB; with a network); with --predictions, tracking
+    /// and both score against all liquid (B = 255).
     #[arg(long, default_value = "detection")]
     task: String,
     /// Slack levels in pixels, comma separated.
@@ -26,11 +40,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args, _quiet: bool) -> Result<()> {
-    let task = match a.task.as_str() {
-        "detection" => Task::Detection,
-        "tracking" => Task::Tracking,
-        t => anyhow::bail!("--task {t}: expected detection or tracking"),
-    };
+    let task: liquids_nets::training::Task = a.task.parse().context("--task")?;
     if a.slack.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
         anyhow::bail!(
             "--slack {:?}: slack levels must be non-negative numbers",
@@ -38,8 +48,43 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
         );
     }
     let t = std::time::Instant::now();
-    let pairs = pair_files(&a.predictions, &a.labels).context("pairing predictions with labels")?;
-    let acc = score_pairs(&pairs, task, &a.slack).context("scoring")?;
+    let acc = if let Some(pred) = &a.predictions {
+        let Some(labels) = &a.labels else {
+            anyhow::bail!("--labels is required with --predictions")
+        };
+        let task = if task == liquids_nets::training::Task::Detection {
+            Task::Detection
+        } else {
+            Task::Tracking
+        };
+        let pairs = pair_files(pred, labels).context("pairing predictions with labels")?;
+        score_pairs(&pairs, task, &a.slack).context("scoring")?
+    } else {
+        let ckpt = match (&a.run, &a.checkpoint) {
+            (Some(run), _) => liquids_nets::training::latest_checkpoint(run)
+                .with_context(|| format!("{}: no checkpoint", run.display()))?
+                .join("weights.safetensors"),
+            (None, Some(c)) => c.clone(),
+            (None, None) => anyhow::bail!(
+                "give --predictions and --labels, or --run / --checkpoint with --dataset"
+            ),
+        };
+        let Some(dataset) = &a.dataset else {
+            anyhow::bail!("--dataset is required with --run or --checkpoint")
+        };
+        let dev = super::train::device("flex")?;
+        let net = liquids_nets::checkpoint::load(&ckpt, None, None, &dev)
+            .with_context(|| format!("loading {}", ckpt.display()))?;
+        let split: liquids_data::Experiment = a.split.parse().context("--split")?;
+        let (input, target) = task.io();
+        let (acc, seqs) =
+            liquids_eval::network::evaluate(&net, dataset, split, input, target, &a.slack, &dev)
+                .with_context(|| {
+                    format!("evaluating {} on {}", ckpt.display(), dataset.display())
+                })?;
+        println!("{}: {} test sequences of {split}", ckpt.display(), seqs);
+        acc
+    };
     let s = write_report(&acc, &a.out).with_context(|| format!("writing {}", a.out.display()))?;
     let f = |v: Option<f64>| v.map_or("undefined".to_string(), |x| format!("{x:.3}"));
     println!(

@@ -1,0 +1,91 @@
+//! Evaluating a trained network on a dataset's test split: every frame of every test
+//! sequence, in order (the MF-CNN and LSTM-CNN streamed through each sequence, the LSTM from
+//! its zero state as at test time).
+
+use std::path::Path;
+
+use burn::tensor::{Device, Tensor, TensorData};
+use liquids_data::reader::{load_frame, Dataset, Input, Target};
+use liquids_data::{Experiment, Part};
+use liquids_nets::inference::{LstmStream, MfStream};
+use liquids_nets::Net;
+
+use crate::metric::Accumulator;
+use crate::{Error, Result};
+
+fn data_err(e: liquids_data::Error) -> Error {
+    Error::File {
+        path: std::path::PathBuf::from("dataset"),
+        what: e.to_string(),
+    }
+}
+
+/// Scores `net` on the test part of `split` of the dataset at `root`, with the reader input
+/// and target of the task. Returns the counts and the number of sequences.
+pub fn evaluate(
+    net: &Net,
+    root: &Path,
+    split: Experiment,
+    input: Input,
+    target: Target,
+    slacks: &[f64],
+    device: &Device,
+) -> Result<(Accumulator, usize)> {
+    let ds = Dataset::open(root).map_err(data_err)?;
+    let seqs = ds.split(split, Part::Test);
+    if seqs.is_empty() {
+        return Err(Error::File {
+            path: root.join("dataset.json"),
+            what: format!("no test sequences for {split}"),
+        });
+    }
+    let cfg = net.config();
+    if input.channels() != cfg.channels {
+        return Err(Error::File {
+            path: root.to_path_buf(),
+            what: format!(
+                "the task's input has {} channels, the {} network takes {}",
+                input.channels(),
+                cfg.kind,
+                cfg.channels
+            ),
+        });
+    }
+    let mut acc = Accumulator::new(slacks);
+    for s in &seqs {
+        let dir = ds.dir(s);
+        let mut lstm = match net {
+            Net::Lstm(m) => Some(LstmStream::new(m)),
+            _ => None,
+        };
+        let mut mf = match net {
+            Net::MfCnn(m) => Some(MfStream::new(m)),
+            _ => None,
+        };
+        for k in ds.frames() {
+            let f = load_frame(&dir, k, input, target).map_err(data_err)?;
+            let (w, h) = (f.width as usize, f.height as usize);
+            let x = Tensor::<4>::from_data(TensorData::new(f.input, [1, f.channels, h, w]), device);
+            let logits = match (net, &mut lstm, &mut mf) {
+                (Net::Cnn(m), _, _) => m.forward(x),
+                (_, Some(st), _) => st.push(x),
+                (_, _, Some(st)) => st.push(x),
+                _ => unreachable!("every network kind is handled"),
+            };
+            let l = logits
+                .to_data()
+                .try_to_vec::<f32>()
+                .map_err(|e| Error::File {
+                    path: dir.clone(),
+                    what: format!("{e:?}"),
+                })?;
+            let n = w * h;
+            let prob: Vec<f32> = (0..n)
+                .map(|i| 1.0 / (1.0 + (l[i] - l[n + i]).exp()))
+                .collect();
+            let truth: Vec<bool> = f.target.iter().map(|&t| t == 1).collect();
+            acc.add(&prob, &truth, w, h);
+        }
+    }
+    Ok((acc, seqs.len()))
+}
