@@ -4,6 +4,7 @@
 pub mod edt;
 pub mod metric;
 pub mod network;
+pub mod plot;
 pub mod score;
 
 pub use metric::{Accumulator, Counts, SlackSummary, DEFAULT_SLACKS, THRESHOLDS};

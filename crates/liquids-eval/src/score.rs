@@ -185,7 +185,7 @@ pub struct Summary {
     pub definition: String,
 }
 
-/// Writes `pr.csv` and `summary.json` into `out`; returns the summary.
+/// Writes `pr.csv`, `pr.svg` (the curves) and `summary.json` into `out`; returns the summary.
 pub fn write_report(acc: &Accumulator, out: &Path) -> Result<Summary> {
     std::fs::create_dir_all(out).map_err(|source| Error::Io {
         path: out.to_path_buf(),
@@ -223,6 +223,13 @@ pub fn write_report(acc: &Accumulator, out: &Path) -> Result<Summary> {
                      Empty cells (null) are undefined (no predictions or no truth)."
             .into(),
     };
+    let p = out.join("pr.svg");
+    std::fs::write(&p, crate::plot::pr_svg(acc, "precision-recall at slack")).map_err(
+        |source| Error::Io {
+            path: p.clone(),
+            source,
+        },
+    )?;
     let p = out.join("summary.json");
     let text = serde_json::to_string_pretty(&summary).map_err(|e| Error::File {
         path: p.clone(),
