@@ -21,6 +21,9 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
+    /// A dataset that cannot be read.
+    #[error(transparent)]
+    Data(#[from] liquids_data::Error),
     /// A file that cannot be used.
     #[error("{path}: {what}")]
     File {

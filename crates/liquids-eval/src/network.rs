@@ -13,13 +13,6 @@ use liquids_nets::Net;
 use crate::metric::Accumulator;
 use crate::{Error, Result};
 
-fn data_err(e: liquids_data::Error) -> Error {
-    Error::File {
-        path: std::path::PathBuf::from("dataset"),
-        what: e.to_string(),
-    }
-}
-
 /// Scores `net` on the test part of `split` of the dataset at `root`, with the reader input
 /// and target of the task. Returns the counts and the number of sequences.
 pub fn evaluate(
@@ -31,7 +24,7 @@ pub fn evaluate(
     slacks: &[f64],
     device: &Device,
 ) -> Result<(Accumulator, usize)> {
-    let ds = Dataset::open(root).map_err(data_err)?;
+    let ds = Dataset::open(root)?;
     let seqs = ds.split(split, Part::Test);
     if seqs.is_empty() {
         return Err(Error::File {
@@ -63,7 +56,7 @@ pub fn evaluate(
             _ => None,
         };
         for k in ds.frames() {
-            let f = load_frame(&dir, k, input, target).map_err(data_err)?;
+            let f = load_frame(&dir, k, input, target)?;
             let (w, h) = (f.width as usize, f.height as usize);
             let x = Tensor::<4>::from_data(TensorData::new(f.input, [1, f.channels, h, w]), device);
             let logits = match (net, &mut lstm, &mut mf) {
