@@ -2,6 +2,7 @@
 //! at slack over all thresholds in one pass, and reports (`pr.csv`, `summary.json`).
 
 pub mod edt;
+pub mod experiment;
 pub mod metric;
 pub mod network;
 pub mod plot;
@@ -24,6 +25,9 @@ pub enum Error {
     /// A dataset that cannot be read.
     #[error(transparent)]
     Data(#[from] liquids_data::Error),
+    /// A network or training error.
+    #[error(transparent)]
+    Nets(#[from] liquids_nets::Error),
     /// A file that cannot be used.
     #[error("{path}: {what}")]
     File {

@@ -32,6 +32,8 @@ enum Command {
     Predict(cmd::predict::Args),
     /// Score liquid-probability maps against labels: precision and recall at slack.
     Eval(cmd::eval::Args),
+    /// Run the paper's experiments end to end (dataset, training, evaluation, REPORT.md).
+    Experiment(cmd::experiment::Args),
     /// Throughput measurements (not tests).
     Bench(cmd::bench::Args),
     /// Validate the liquid solver against experiments.
@@ -48,6 +50,7 @@ fn main() {
         Command::Train(a) => cmd::train::run(a, cli.quiet),
         Command::Predict(a) => cmd::predict::run(a, cli.quiet),
         Command::Eval(a) => cmd::eval::run(a, cli.quiet),
+        Command::Experiment(a) => cmd::experiment::run_cmd(a, cli.quiet),
         Command::Bench(a) => cmd::bench::run(a, cli.quiet),
         Command::Validate(a) => cmd::validate::run(a, cli.quiet),
     };

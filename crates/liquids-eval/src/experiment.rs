@@ -1,0 +1,306 @@
+//! The paper's four experiments end to end: the dataset, each network's training (the paper's
+//! schedule scaled by a preset), evaluation on the test split, and `REPORT.md`. Every stage
+//! leaves its output in `DIR/` and is skipped when rerun, so a crashed run resumes from the
+//! last finished stage (a training stage resumes from its last checkpoint).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use liquids_data::{generate, DatasetConfig, Experiment, Phase, Shard};
+use liquids_nets::training::{latest_checkpoint, train, Task, TrainConfig};
+use liquids_nets::ModelKind;
+use serde::{Deserialize, Serialize};
+
+use crate::score::{write_report, Summary};
+use crate::{Error, Result};
+
+/// Sizes of an experiment run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ExperimentPreset {
+    /// Name (`quick`, `paper`, ...).
+    pub name: String,
+    /// The dataset.
+    pub dataset: DatasetConfig,
+    /// Training iterations per network.
+    pub iterations: usize,
+    /// CNN batch.
+    pub cnn_batch: usize,
+    /// MF-CNN window.
+    pub window: usize,
+    /// LSTM unroll for detection and for tracking.
+    pub unroll: [usize; 2],
+    /// LSTM batch.
+    pub lstm_batch: usize,
+    /// Learning rate.
+    pub lr: f64,
+}
+
+impl ExperimentPreset {
+    /// `quick` (minutes on 2 cores), `paper` (the paper's schedule) or `tiny` (tests).
+    pub fn named(name: &str) -> Result<ExperimentPreset> {
+        let bad = || Error::File {
+            path: PathBuf::from(name),
+            what: "unknown experiment preset (valid: quick, paper, tiny)".into(),
+        };
+        match name {
+            "paper" => Ok(ExperimentPreset {
+                name: "paper".into(),
+                dataset: DatasetConfig::preset("paper").map_err(|_| bad())?,
+                iterations: 61_000,
+                cnn_batch: 32,
+                window: 32,
+                unroll: [32, 160],
+                lstm_batch: 5,
+                lr: 1e-4,
+            }),
+            "quick" => Ok(ExperimentPreset {
+                name: "quick".into(),
+                dataset: DatasetConfig::preset("quick").map_err(|_| bad())?,
+                iterations: 120,
+                cnn_batch: 4,
+                window: 4,
+                unroll: [6, 6],
+                lstm_batch: 1,
+                lr: 1e-3,
+            }),
+            "tiny" => {
+                let mut d = DatasetConfig::preset("quick").map_err(|_| bad())?;
+                d.name = "tiny".into();
+                d.scenes = vec!["cup-bowl-90-fast".into(), "mug-bowl-90-fast".into()];
+                d.sim_spacing = Some(0.008);
+                d.sim_seconds = 1.0;
+                d.sequences = 8;
+                d.frames = [20, 28];
+                d.width = 40;
+                d.height = 32;
+                d.spp = 1;
+                d.negative_share = 0.0;
+                d.test_share = 0.5;
+                d.grid.views = vec!["s-level-mid".into(), "n-level-far".into()];
+                Ok(ExperimentPreset {
+                    name: "tiny".into(),
+                    dataset: d,
+                    iterations: 3,
+                    cnn_batch: 2,
+                    window: 2,
+                    unroll: [3, 3],
+                    lstm_batch: 1,
+                    lr: 1e-3,
+                })
+            }
+            _ => Err(bad()),
+        }
+    }
+
+    /// The networks of an experiment: (model, task).
+    pub fn networks(e: Experiment) -> Vec<(ModelKind, Task)> {
+        match e {
+            Experiment::E1 => vec![(ModelKind::Cnn, Task::Detection), (ModelKind::MfCnn, Task::Detection), (ModelKind::Lstm, Task::Detection)],
+            Experiment::E2 => vec![(ModelKind::Lstm, Task::Detection)],
+            Experiment::E3 => vec![(ModelKind::Cnn, Task::Tracking), (ModelKind::MfCnn, Task::Tracking), (ModelKind::Lstm, Task::Tracking)],
+            Experiment::E4 => vec![(ModelKind::Lstm, Task::Both)],
+        }
+    }
+
+    fn train_config(&self, e: Experiment, kind: ModelKind, task: Task, dataset: &Path, out: &Path) -> TrainConfig {
+        let mut c = TrainConfig::paper(kind, task, dataset.to_path_buf(), e);
+        c.iterations = self.iterations;
+        c.lr = self.lr;
+        c.net.window = self.window;
+        c.batch = match kind {
+            ModelKind::Cnn => self.cnn_batch,
+            ModelKind::MfCnn => 1,
+            ModelKind::Lstm => self.lstm_batch,
+        };
+        c.unroll = if task == Task::Detection { self.unroll[0] } else { self.unroll[1] };
+        c.bptt = c.unroll.min(32);
+        c.checkpoint_every = (self.iterations / 4).max(1);
+        // E4 starts from E1's LSTM-CNN.
+        if e == Experiment::E4 {
+            c.init = Some(out.join("runs/e1-lstm"));
+        }
+        c
+    }
+}
+
+/// One row of the report.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    /// Experiment.
+    pub experiment: Experiment,
+    /// Network.
+    pub model: ModelKind,
+    /// Task.
+    pub task: Task,
+    /// The evaluation summary on the test split.
+    pub summary: Summary,
+    /// Test sequences.
+    pub sequences: usize,
+    /// Seconds of training and of evaluation in the run that did them (0 when reused).
+    pub seconds: [f64; 2],
+}
+
+/// Progress messages.
+pub type Progress<'a> = &'a mut dyn FnMut(&str);
+
+/// Runs experiments `which` at `preset` into `out`, writing `out/REPORT.md`.
+pub fn run(which: &[Experiment], preset: &ExperimentPreset, out: &Path, progress: Progress) -> Result<Vec<Row>> {
+    let io = |p: &Path| {
+        let p = p.to_path_buf();
+        move |source| Error::Io { path: p, source }
+    };
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    let mut stages: Vec<(String, f64)> = Vec::new();
+    let dataset = out.join("dataset");
+    progress("dataset");
+    let t = Instant::now();
+    generate(&preset.dataset, &dataset, Shard::ALL, Phase::All, &mut |_| {})?;
+    stages.push(("dataset".into(), t.elapsed().as_secs_f64()));
+    // E4 needs E1's LSTM-CNN.
+    let mut order: Vec<Experiment> = which.to_vec();
+    if order.contains(&Experiment::E4) && !order.contains(&Experiment::E1) {
+        order.insert(0, Experiment::E1);
+    }
+    order.sort_by_key(|e| Experiment::ALL.iter().position(|x| x == e));
+    let device = burn::tensor::Device::flex();
+    let mut rows = Vec::new();
+    for e in order {
+        for (kind, task) in ExperimentPreset::networks(e) {
+            let name = format!("{}-{}", e.name(), kind.name());
+            let run_dir = out.join("runs").join(&name);
+            let cfg = preset.train_config(e, kind, task, &dataset, out);
+            let done = latest_checkpoint(&run_dir)
+                .ok()
+                .and_then(|c| std::fs::read_to_string(c.join("state.json")).ok())
+                .and_then(|s| serde_json::from_str::<liquids_nets::training::TrainState>(&s).ok())
+                .is_some_and(|s| s.iteration >= cfg.iterations);
+            let t = Instant::now();
+            if !done {
+                progress(&format!("training {name}"));
+                let resume = run_dir.join("config.json").exists() && latest_checkpoint(&run_dir).is_ok();
+                if resume {
+                    train(None, &run_dir, true, Some(cfg.iterations), &device, &mut |_| {})?;
+                } else {
+                    if run_dir.exists() {
+                        std::fs::remove_dir_all(&run_dir).map_err(io(&run_dir))?;
+                    }
+                    train(Some(&cfg), &run_dir, false, None, &device, &mut |_| {})?;
+                }
+            }
+            let train_s = if done { 0.0 } else { t.elapsed().as_secs_f64() };
+            let eval_dir = out.join("eval").join(&name);
+            let summary_path = eval_dir.join("summary.json");
+            let t = Instant::now();
+            let (summary, sequences, eval_s) = match std::fs::read_to_string(&summary_path).ok().and_then(|s| serde_json::from_str::<(Summary, usize)>(&s).ok()) {
+                Some((s, n)) => (s, n, 0.0),
+                None => {
+                    progress(&format!("evaluating {name}"));
+                    let ckpt = latest_checkpoint(&run_dir)?.join("weights.safetensors");
+                    let net = liquids_nets::checkpoint::load(&ckpt, None, None, &device)?;
+                    let (input, target) = task.io();
+                    let (acc, n) = crate::network::evaluate(&net, &dataset, e, input, target, &crate::DEFAULT_SLACKS, &device)?;
+                    let s = write_report(&acc, &eval_dir)?;
+                    let text = serde_json::to_string_pretty(&(&s, n)).map_err(|err| Error::File { path: summary_path.clone(), what: err.to_string() })?;
+                    std::fs::write(&summary_path, text).map_err(io(&summary_path))?;
+                    (s, n, t.elapsed().as_secs_f64())
+                }
+            };
+            stages.push((format!("train {name}"), train_s));
+            stages.push((format!("eval {name}"), eval_s));
+            rows.push(Row {
+                experiment: e,
+                model: kind,
+                task,
+                summary,
+                sequences,
+                seconds: [train_s, eval_s],
+            });
+        }
+    }
+    let report = report(preset, &rows, &stages);
+    let p = out.join("REPORT.md");
+    std::fs::write(&p, report).map_err(io(&p))?;
+    Ok(rows)
+}
+
+fn f1_at(r: &Row, slack: f64) -> Option<f64> {
+    r.summary.slacks.iter().find(|s| s.slack == slack).and_then(|s| s.best_f1)
+}
+
+fn report(preset: &ExperimentPreset, rows: &[Row], stages: &[(String, f64)]) -> String {
+    let mut s = String::new();
+    let fmt = |v: Option<f64>| v.map_or("undefined".to_string(), |x| format!("{x:.3}"));
+    let _ = writeln!(s, "# Experiments, preset `{}`\n", preset.name);
+    let d = &preset.dataset;
+    let _ = writeln!(
+        s,
+        "Setup: {} simulations, {} sequences of {} frames at {}x{} ({} spp); {} training iterations per network (CNN batch {}, MF-CNN window {}, LSTM-CNN unroll {} / {} batch {}), Adam lr {}. Test sets hold out whole simulations. Metric: pixel precision/recall at slack (Euclidean), micro-averaged over all test frames.\n",
+        if d.scenes.iter().any(|x| x == "all") { 81 } else { d.scenes.len() },
+        d.sequences,
+        d.frames[1] - d.frames[0],
+        d.width,
+        d.height,
+        d.spp,
+        preset.iterations,
+        preset.cnn_batch,
+        preset.window,
+        preset.unroll[0],
+        preset.unroll[1],
+        preset.lstm_batch,
+        preset.lr
+    );
+    let _ = writeln!(s, "| experiment | network | task | test sequences | best F1 slack 0 | 1 | 2 | 4 | 8 | AP slack 2 |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+    for r in rows {
+        let ap = r.summary.slacks.iter().find(|x| x.slack == 2.0).and_then(|x| x.average_precision);
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            r.experiment,
+            r.model,
+            r.task,
+            r.sequences,
+            fmt(f1_at(r, 0.0)),
+            fmt(f1_at(r, 1.0)),
+            fmt(f1_at(r, 2.0)),
+            fmt(f1_at(r, 4.0)),
+            fmt(f1_at(r, 8.0)),
+            fmt(ap)
+        );
+    }
+    let _ = writeln!(s, "\nCurves: `eval/<experiment>-<network>/pr.svg`; counts: `pr.csv`.\n");
+    let _ = writeln!(s, "## The paper's findings, side by side (best F1 at slack 2)\n");
+    let get = |e: Experiment, m: ModelKind| rows.iter().find(|r| r.experiment == e && r.model == m).and_then(|r| f1_at(r, 2.0));
+    let held = |b: Option<bool>| match b {
+        Some(true) => "held",
+        Some(false) => "did not hold",
+        None => "not measured",
+    };
+    for (e, label) in [(Experiment::E1, "E1 detection"), (Experiment::E3, "E3 tracking")] {
+        let (c, m, l) = (get(e, ModelKind::Cnn), get(e, ModelKind::MfCnn), get(e, ModelKind::Lstm));
+        let order = match (c, m, l) {
+            (Some(c), Some(m), Some(l)) => Some(l > m && m > c),
+            _ => None,
+        };
+        let mf = match (c, m) {
+            (Some(c), Some(m)) => Some(m > c),
+            _ => None,
+        };
+        let _ = writeln!(s, "- {label}: MF-CNN beats CNN — {} (CNN {}, MF-CNN {}); LSTM-CNN > MF-CNN > CNN — {} (LSTM-CNN {}).", held(mf), fmt(c), fmt(m), held(order), fmt(l));
+    }
+    let (e1, e2) = (get(Experiment::E1, ModelKind::Lstm), get(Experiment::E2, ModelKind::Lstm));
+    let _ = writeln!(
+        s,
+        "- Multi-view detection (E2) lower than fixed-view (E1), LSTM-CNN — {} (E1 {}, E2 {}).",
+        held(e1.zip(e2).map(|(a, b)| b < a)),
+        fmt(e1),
+        fmt(e2)
+    );
+    let _ = writeln!(s, "- E4 (detection + tracking from RGB, LSTM-CNN from E1's weights): best F1 at slack 2 = {}.", fmt(get(Experiment::E4, ModelKind::Lstm)));
+    let _ = writeln!(s, "\n## Wall time per stage (this run; 0 = reused from an earlier run)\n");
+    for (name, secs) in stages {
+        let _ = writeln!(s, "- {name}: {secs:.1} s");
+    }
+    s
+}
