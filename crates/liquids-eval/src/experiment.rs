@@ -96,14 +96,29 @@ impl ExperimentPreset {
     /// The networks of an experiment: (model, task).
     pub fn networks(e: Experiment) -> Vec<(ModelKind, Task)> {
         match e {
-            Experiment::E1 => vec![(ModelKind::Cnn, Task::Detection), (ModelKind::MfCnn, Task::Detection), (ModelKind::Lstm, Task::Detection)],
+            Experiment::E1 => vec![
+                (ModelKind::Cnn, Task::Detection),
+                (ModelKind::MfCnn, Task::Detection),
+                (ModelKind::Lstm, Task::Detection),
+            ],
             Experiment::E2 => vec![(ModelKind::Lstm, Task::Detection)],
-            Experiment::E3 => vec![(ModelKind::Cnn, Task::Tracking), (ModelKind::MfCnn, Task::Tracking), (ModelKind::Lstm, Task::Tracking)],
+            Experiment::E3 => vec![
+                (ModelKind::Cnn, Task::Tracking),
+                (ModelKind::MfCnn, Task::Tracking),
+                (ModelKind::Lstm, Task::Tracking),
+            ],
             Experiment::E4 => vec![(ModelKind::Lstm, Task::Both)],
         }
     }
 
-    fn train_config(&self, e: Experiment, kind: ModelKind, task: Task, dataset: &Path, out: &Path) -> TrainConfig {
+    fn train_config(
+        &self,
+        e: Experiment,
+        kind: ModelKind,
+        task: Task,
+        dataset: &Path,
+        out: &Path,
+    ) -> TrainConfig {
         let mut c = TrainConfig::paper(kind, task, dataset.to_path_buf(), e);
         c.iterations = self.iterations;
         c.lr = self.lr;
@@ -113,7 +128,11 @@ impl ExperimentPreset {
             ModelKind::MfCnn => 1,
             ModelKind::Lstm => self.lstm_batch,
         };
-        c.unroll = if task == Task::Detection { self.unroll[0] } else { self.unroll[1] };
+        c.unroll = if task == Task::Detection {
+            self.unroll[0]
+        } else {
+            self.unroll[1]
+        };
         c.bptt = c.unroll.min(32);
         c.checkpoint_every = (self.iterations / 4).max(1);
         // E4 starts from E1's LSTM-CNN.
@@ -145,7 +164,12 @@ pub struct Row {
 pub type Progress<'a> = &'a mut dyn FnMut(&str);
 
 /// Runs experiments `which` at `preset` into `out`, writing `out/REPORT.md`.
-pub fn run(which: &[Experiment], preset: &ExperimentPreset, out: &Path, progress: Progress) -> Result<Vec<Row>> {
+pub fn run(
+    which: &[Experiment],
+    preset: &ExperimentPreset,
+    out: &Path,
+    progress: Progress,
+) -> Result<Vec<Row>> {
     let io = |p: &Path| {
         let p = p.to_path_buf();
         move |source| Error::Io { path: p, source }
@@ -155,7 +179,13 @@ pub fn run(which: &[Experiment], preset: &ExperimentPreset, out: &Path, progress
     let dataset = out.join("dataset");
     progress("dataset");
     let t = Instant::now();
-    generate(&preset.dataset, &dataset, Shard::ALL, Phase::All, &mut |_| {})?;
+    generate(
+        &preset.dataset,
+        &dataset,
+        Shard::ALL,
+        Phase::All,
+        &mut |_| {},
+    )?;
     stages.push(("dataset".into(), t.elapsed().as_secs_f64()));
     // E4 needs E1's LSTM-CNN.
     let mut order: Vec<Experiment> = which.to_vec();
@@ -178,9 +208,17 @@ pub fn run(which: &[Experiment], preset: &ExperimentPreset, out: &Path, progress
             let t = Instant::now();
             if !done {
                 progress(&format!("training {name}"));
-                let resume = run_dir.join("config.json").exists() && latest_checkpoint(&run_dir).is_ok();
+                let resume =
+                    run_dir.join("config.json").exists() && latest_checkpoint(&run_dir).is_ok();
                 if resume {
-                    train(None, &run_dir, true, Some(cfg.iterations), &device, &mut |_| {})?;
+                    train(
+                        None,
+                        &run_dir,
+                        true,
+                        Some(cfg.iterations),
+                        &device,
+                        &mut |_| {},
+                    )?;
                 } else {
                     if run_dir.exists() {
                         std::fs::remove_dir_all(&run_dir).map_err(io(&run_dir))?;
@@ -192,16 +230,31 @@ pub fn run(which: &[Experiment], preset: &ExperimentPreset, out: &Path, progress
             let eval_dir = out.join("eval").join(&name);
             let summary_path = eval_dir.join("summary.json");
             let t = Instant::now();
-            let (summary, sequences, eval_s) = match std::fs::read_to_string(&summary_path).ok().and_then(|s| serde_json::from_str::<(Summary, usize)>(&s).ok()) {
+            let (summary, sequences, eval_s) = match std::fs::read_to_string(&summary_path)
+                .ok()
+                .and_then(|s| serde_json::from_str::<(Summary, usize)>(&s).ok())
+            {
                 Some((s, n)) => (s, n, 0.0),
                 None => {
                     progress(&format!("evaluating {name}"));
                     let ckpt = latest_checkpoint(&run_dir)?.join("weights.safetensors");
                     let net = liquids_nets::checkpoint::load(&ckpt, None, None, &device)?;
                     let (input, target) = task.io();
-                    let (acc, n) = crate::network::evaluate(&net, &dataset, e, input, target, &crate::DEFAULT_SLACKS, &device)?;
+                    let (acc, n) = crate::network::evaluate(
+                        &net,
+                        &dataset,
+                        e,
+                        input,
+                        target,
+                        &crate::DEFAULT_SLACKS,
+                        &device,
+                    )?;
                     let s = write_report(&acc, &eval_dir)?;
-                    let text = serde_json::to_string_pretty(&(&s, n)).map_err(|err| Error::File { path: summary_path.clone(), what: err.to_string() })?;
+                    let text =
+                        serde_json::to_string_pretty(&(&s, n)).map_err(|err| Error::File {
+                            path: summary_path.clone(),
+                            what: err.to_string(),
+                        })?;
                     std::fs::write(&summary_path, text).map_err(io(&summary_path))?;
                     (s, n, t.elapsed().as_secs_f64())
                 }
@@ -225,7 +278,11 @@ pub fn run(which: &[Experiment], preset: &ExperimentPreset, out: &Path, progress
 }
 
 fn f1_at(r: &Row, slack: f64) -> Option<f64> {
-    r.summary.slacks.iter().find(|s| s.slack == slack).and_then(|s| s.best_f1)
+    r.summary
+        .slacks
+        .iter()
+        .find(|s| s.slack == slack)
+        .and_then(|s| s.best_f1)
 }
 
 fn report(preset: &ExperimentPreset, rows: &[Row], stages: &[(String, f64)]) -> String {
@@ -253,7 +310,12 @@ fn report(preset: &ExperimentPreset, rows: &[Row], stages: &[(String, f64)]) -> 
     let _ = writeln!(s, "| experiment | network | task | test sequences | best F1 slack 0 | 1 | 2 | 4 | 8 | AP slack 2 |");
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
     for r in rows {
-        let ap = r.summary.slacks.iter().find(|x| x.slack == 2.0).and_then(|x| x.average_precision);
+        let ap = r
+            .summary
+            .slacks
+            .iter()
+            .find(|x| x.slack == 2.0)
+            .and_then(|x| x.average_precision);
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
@@ -269,16 +331,33 @@ fn report(preset: &ExperimentPreset, rows: &[Row], stages: &[(String, f64)]) -> 
             fmt(ap)
         );
     }
-    let _ = writeln!(s, "\nCurves: `eval/<experiment>-<network>/pr.svg`; counts: `pr.csv`.\n");
-    let _ = writeln!(s, "## The paper's findings, side by side (best F1 at slack 2)\n");
-    let get = |e: Experiment, m: ModelKind| rows.iter().find(|r| r.experiment == e && r.model == m).and_then(|r| f1_at(r, 2.0));
+    let _ = writeln!(
+        s,
+        "\nCurves: `eval/<experiment>-<network>/pr.svg`; counts: `pr.csv`.\n"
+    );
+    let _ = writeln!(
+        s,
+        "## The paper's findings, side by side (best F1 at slack 2)\n"
+    );
+    let get = |e: Experiment, m: ModelKind| {
+        rows.iter()
+            .find(|r| r.experiment == e && r.model == m)
+            .and_then(|r| f1_at(r, 2.0))
+    };
     let held = |b: Option<bool>| match b {
         Some(true) => "held",
         Some(false) => "did not hold",
         None => "not measured",
     };
-    for (e, label) in [(Experiment::E1, "E1 detection"), (Experiment::E3, "E3 tracking")] {
-        let (c, m, l) = (get(e, ModelKind::Cnn), get(e, ModelKind::MfCnn), get(e, ModelKind::Lstm));
+    for (e, label) in [
+        (Experiment::E1, "E1 detection"),
+        (Experiment::E3, "E3 tracking"),
+    ] {
+        let (c, m, l) = (
+            get(e, ModelKind::Cnn),
+            get(e, ModelKind::MfCnn),
+            get(e, ModelKind::Lstm),
+        );
         let order = match (c, m, l) {
             (Some(c), Some(m), Some(l)) => Some(l > m && m > c),
             _ => None,
@@ -289,7 +368,10 @@ fn report(preset: &ExperimentPreset, rows: &[Row], stages: &[(String, f64)]) -> 
         };
         let _ = writeln!(s, "- {label}: MF-CNN beats CNN — {} (CNN {}, MF-CNN {}); LSTM-CNN > MF-CNN > CNN — {} (LSTM-CNN {}).", held(mf), fmt(c), fmt(m), held(order), fmt(l));
     }
-    let (e1, e2) = (get(Experiment::E1, ModelKind::Lstm), get(Experiment::E2, ModelKind::Lstm));
+    let (e1, e2) = (
+        get(Experiment::E1, ModelKind::Lstm),
+        get(Experiment::E2, ModelKind::Lstm),
+    );
     let _ = writeln!(
         s,
         "- Multi-view detection (E2) lower than fixed-view (E1), LSTM-CNN — {} (E1 {}, E2 {}).",
@@ -298,7 +380,10 @@ fn report(preset: &ExperimentPreset, rows: &[Row], stages: &[(String, f64)]) -> 
         fmt(e2)
     );
     let _ = writeln!(s, "- E4 (detection + tracking from RGB, LSTM-CNN from E1's weights): best F1 at slack 2 = {}.", fmt(get(Experiment::E4, ModelKind::Lstm)));
-    let _ = writeln!(s, "\n## Wall time per stage (this run; 0 = reused from an earlier run)\n");
+    let _ = writeln!(
+        s,
+        "\n## Wall time per stage (this run; 0 = reused from an earlier run)\n"
+    );
     for (name, secs) in stages {
         let _ = writeln!(s, "- {name}: {secs:.1} s");
     }

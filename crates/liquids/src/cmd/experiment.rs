@@ -26,7 +26,10 @@ pub fn run_cmd(a: Args, quiet: bool) -> Result<()> {
     let which: Vec<Experiment> = if a.which == "all" {
         Experiment::ALL.to_vec()
     } else {
-        vec![a.which.parse().context("experiment (e1, e2, e3, e4 or all)")?]
+        vec![a
+            .which
+            .parse()
+            .context("experiment (e1, e2, e3, e4 or all)")?]
     };
     let preset = ExperimentPreset::named(&a.preset).context("--preset")?;
     let plan = liquids_data::plan(&preset.dataset).context("planning the dataset")?;
@@ -45,14 +48,24 @@ pub fn run_cmd(a: Args, quiet: bool) -> Result<()> {
         );
         for e in &which {
             for (m, t) in ExperimentPreset::networks(*e) {
-                let train = plan.sequences.iter().filter(|s| s.splits.get(*e) == Some(liquids_data::Part::Train)).count();
-                let test = plan.sequences.iter().filter(|s| s.splits.get(*e) == Some(liquids_data::Part::Test)).count();
+                let train = plan
+                    .sequences
+                    .iter()
+                    .filter(|s| s.splits.get(*e) == Some(liquids_data::Part::Train))
+                    .count();
+                let test = plan
+                    .sequences
+                    .iter()
+                    .filter(|s| s.splits.get(*e) == Some(liquids_data::Part::Test))
+                    .count();
                 println!("  {e}: train {m} for {t} on {train} sequences ({} iterations), evaluate on {test}", preset.iterations);
             }
         }
         return Ok(());
     }
-    let Some(out) = a.out else { anyhow::bail!("--out is required") };
+    let Some(out) = a.out else {
+        anyhow::bail!("--out is required")
+    };
     let rows = run(&which, &preset, &out, &mut |m| {
         if !quiet {
             eprintln!("[experiment] {m}");
@@ -60,8 +73,19 @@ pub fn run_cmd(a: Args, quiet: bool) -> Result<()> {
     })
     .with_context(|| format!("experiment {} into {}", a.which, out.display()))?;
     for r in &rows {
-        let f = r.summary.slacks.iter().find(|s| s.slack == 2.0).and_then(|s| s.best_f1);
-        println!("{} {} ({}): best F1 at slack 2 = {}", r.experiment, r.model, r.task, f.map_or("undefined".into(), |v| format!("{v:.3}")));
+        let f = r
+            .summary
+            .slacks
+            .iter()
+            .find(|s| s.slack == 2.0)
+            .and_then(|s| s.best_f1);
+        println!(
+            "{} {} ({}): best F1 at slack 2 = {}",
+            r.experiment,
+            r.model,
+            r.task,
+            f.map_or("undefined".into(), |v| format!("{v:.3}"))
+        );
     }
     println!("report: {}", out.join("REPORT.md").display());
     Ok(())
