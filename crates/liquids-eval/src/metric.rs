@@ -374,3 +374,98 @@ mod tests {
         assert_eq!(a, b);
     }
 }
+
+/// A 95 % bootstrap interval at one slack level.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Interval {
+    /// Slack (pixels).
+    pub slack: f64,
+    /// 2.5 and 97.5 percentiles of the best F1 (over resamples where it is defined).
+    pub best_f1: Option<[f64; 2]>,
+    /// The same for the average precision.
+    pub average_precision: Option<[f64; 2]>,
+    /// Resamples.
+    pub resamples: usize,
+}
+
+fn percentiles(mut v: Vec<f64>) -> Option<[f64; 2]> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    let at = |q: f64| v[((q * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+    Some([at(0.025), at(0.975)])
+}
+
+/// 95 % intervals of the best F1 and the average precision per slack, by resampling the
+/// `groups` (test sequences) with replacement `n` times; seeded, so reproducible.
+pub fn bootstrap(groups: &[Accumulator], n: usize, seed: u64) -> Vec<Interval> {
+    let Some(first) = groups.first() else {
+        return Vec::new();
+    };
+    let slacks: Vec<f64> = first.counts.iter().map(|c| c.slack).collect();
+    let mut state = seed ^ 0x9E37_79B9_7F4A_7C15;
+    let mut next = move || {
+        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    };
+    let mut f1s = vec![Vec::new(); slacks.len()];
+    let mut aps = vec![Vec::new(); slacks.len()];
+    for _ in 0..n {
+        let mut acc = Accumulator::new(&slacks);
+        for _ in 0..groups.len() {
+            acc.merge(&groups[(next() % groups.len() as u64) as usize]);
+        }
+        for (i, c) in acc.counts.iter().enumerate() {
+            let s = c.summary();
+            if let Some(f) = s.best_f1 {
+                f1s[i].push(f);
+            }
+            if let Some(a) = s.average_precision {
+                aps[i].push(a);
+            }
+        }
+    }
+    slacks
+        .iter()
+        .enumerate()
+        .map(|(i, &slack)| Interval {
+            slack,
+            best_f1: percentiles(std::mem::take(&mut f1s[i])),
+            average_precision: percentiles(std::mem::take(&mut aps[i])),
+            resamples: n,
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod bootstrap_tests {
+    use super::*;
+
+    #[test]
+    fn bootstrap_intervals_contain_the_estimate_and_shrink_to_it_for_identical_groups() {
+        let (w, h) = (12, 8);
+        let group = |shift: usize| {
+            let mut a = Accumulator::new(&[0.0, 2.0]);
+            let truth: Vec<bool> = (0..w * h).map(|i| i % 7 == 0).collect();
+            let prob: Vec<f32> = (0..w * h)
+                .map(|i| if (i + shift) % 7 == 0 { 0.9 } else { 0.1 })
+                .collect();
+            a.add(&prob, &truth, w, h);
+            a
+        };
+        let same = vec![group(0), group(0), group(0)];
+        let iv = bootstrap(&same, 200, 1);
+        let est = same[0].counts[1].summary().best_f1.unwrap();
+        let [lo, hi] = iv[1].best_f1.unwrap();
+        assert!((lo - est).abs() < 1e-12 && (hi - est).abs() < 1e-12);
+        let mixed = vec![group(0), group(1), group(3), group(0)];
+        let iv = bootstrap(&mixed, 500, 7);
+        let [lo, hi] = iv[0].best_f1.unwrap();
+        assert!(lo < hi, "{lo} {hi}");
+        assert_eq!(iv, bootstrap(&mixed, 500, 7), "seeded");
+    }
+}

@@ -24,6 +24,24 @@ pub fn evaluate(
     slacks: &[f64],
     device: &Device,
 ) -> Result<(Accumulator, usize)> {
+    let per = evaluate_per_sequence(net, root, split, input, target, slacks, device)?;
+    let mut acc = Accumulator::new(slacks);
+    for (_, a) in &per {
+        acc.merge(a);
+    }
+    Ok((acc, per.len()))
+}
+
+/// As [`evaluate`], the counts of each test sequence apart (for bootstrap intervals).
+pub fn evaluate_per_sequence(
+    net: &Net,
+    root: &Path,
+    split: Experiment,
+    input: Input,
+    target: Target,
+    slacks: &[f64],
+    device: &Device,
+) -> Result<Vec<(String, Accumulator)>> {
     let ds = Dataset::open(root)?;
     let seqs = ds.split(split, Part::Test);
     if seqs.is_empty() {
@@ -44,8 +62,9 @@ pub fn evaluate(
             ),
         });
     }
-    let mut acc = Accumulator::new(slacks);
+    let mut out = Vec::with_capacity(seqs.len());
     for s in &seqs {
+        let mut acc = Accumulator::new(slacks);
         let dir = ds.dir(s);
         let mut lstm = match net {
             Net::Lstm(m) => Some(LstmStream::new(m)),
@@ -79,6 +98,7 @@ pub fn evaluate(
             let truth: Vec<bool> = f.target.iter().map(|&t| t == 1).collect();
             acc.add(&prob, &truth, w, h);
         }
+        out.push((s.id.clone(), acc));
     }
-    Ok((acc, seqs.len()))
+    Ok(out)
 }

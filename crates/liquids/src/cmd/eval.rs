@@ -31,6 +31,10 @@ pub struct Args {
     /// and both score against all liquid (B = 255).
     #[arg(long, default_value = "detection")]
     task: String,
+    /// With --run/--checkpoint: 95 % confidence intervals from this many resamples of the test
+    /// sequences (written to bootstrap.json).
+    #[arg(long)]
+    bootstrap: Option<usize>,
     /// Slack levels in pixels, comma separated.
     #[arg(long, default_value = "0,1,2,4,8", value_delimiter = ',')]
     slack: Vec<f64>,
@@ -77,12 +81,42 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
             .with_context(|| format!("loading {}", ckpt.display()))?;
         let split: liquids_data::Experiment = a.split.parse().context("--split")?;
         let (input, target) = task.io();
-        let (acc, seqs) =
-            liquids_eval::network::evaluate(&net, dataset, split, input, target, &a.slack, &dev)
-                .with_context(|| {
-                    format!("evaluating {} on {}", ckpt.display(), dataset.display())
-                })?;
-        println!("{}: {} test sequences of {split}", ckpt.display(), seqs);
+        let per = liquids_eval::network::evaluate_per_sequence(
+            &net, dataset, split, input, target, &a.slack, &dev,
+        )
+        .with_context(|| format!("evaluating {} on {}", ckpt.display(), dataset.display()))?;
+        println!(
+            "{}: {} test sequences of {split}",
+            ckpt.display(),
+            per.len()
+        );
+        let mut acc = liquids_eval::Accumulator::new(&a.slack);
+        for (_, x) in &per {
+            acc.merge(x);
+        }
+        if let Some(n) = a.bootstrap {
+            let groups: Vec<liquids_eval::Accumulator> = per.into_iter().map(|(_, x)| x).collect();
+            let iv = liquids_eval::metric::bootstrap(&groups, n, 0);
+            std::fs::create_dir_all(&a.out)
+                .with_context(|| format!("creating {}", a.out.display()))?;
+            let p = a.out.join("bootstrap.json");
+            std::fs::write(&p, serde_json::to_string_pretty(&iv)?)
+                .with_context(|| format!("writing {}", p.display()))?;
+            for i in &iv {
+                let f = |v: Option<[f64; 2]>| {
+                    v.map_or("undefined".to_string(), |[l, h]| {
+                        format!("[{l:.3}, {h:.3}]")
+                    })
+                };
+                println!(
+                    "  slack {}: 95 % interval of best F1 {}, of AP {} ({n} resamples of {} sequences)",
+                    i.slack,
+                    f(i.best_f1),
+                    f(i.average_precision),
+                    groups.len()
+                );
+            }
+        }
         acc
     };
     let s = write_report(&acc, &a.out).with_context(|| format!("writing {}", a.out.display()))?;
