@@ -79,6 +79,18 @@ fn decode(path: &Path) -> Result<image::DynamicImage> {
     })
 }
 
+/// An 8-bit RGB image as `3 x H x W` values in `[0, 1]`.
+pub fn rgb_to_chw(img: &image::RgbImage) -> Vec<f32> {
+    let n = (img.width() * img.height()) as usize;
+    let mut v = vec![0f32; 3 * n];
+    for (i, p) in img.pixels().enumerate() {
+        for c in 0..3 {
+            v[c * n + i] = p[c] as f32 / 255.0;
+        }
+    }
+    v
+}
+
 /// Loads frame `k` of the sequence in `dir`.
 pub fn load_frame(dir: &Path, k: usize, input: Input, target: Target) -> Result<Sample> {
     let file = format!("{k:06}.png");
@@ -103,14 +115,7 @@ pub fn load_frame(dir: &Path, k: usize, input: Input, target: Target) -> Result<
                     what: format!("is {:?}, its labels are {lw}x{lh}", rgb.dimensions()),
                 });
             }
-            let n = (lw * lh) as usize;
-            let mut v = vec![0f32; 3 * n];
-            for (i, p) in rgb.pixels().enumerate() {
-                for c in 0..3 {
-                    v[c * n + i] = p[c] as f32 / 255.0;
-                }
-            }
-            (lw, lh, 3, v)
+            (lw, lh, 3, rgb_to_chw(rgb))
         }
         Input::Segmented { width, height } => {
             let n = (width * height) as usize;

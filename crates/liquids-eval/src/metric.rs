@@ -135,7 +135,6 @@ fn frame_counts(
                 .filter(|(dx, dy)| ((dx * dx + dy * dy) as f64) <= s2)
                 .collect();
             let mut hf = [0u64; THRESHOLDS];
-            let mut none = 0u64;
             for &i in &truth_px {
                 let (x, y) = ((i % width) as i64, (i / width) as i64);
                 let mut best: i64 = -1;
@@ -145,13 +144,11 @@ fn frame_counts(
                         best = best.max(bins[v as usize * width + u as usize] as i64);
                     }
                 }
+                // A truth pixel always has itself in its disk, so `best` is a bin.
                 if best >= 0 {
                     hf[best as usize] += 1;
-                } else {
-                    none += 1;
                 }
             }
-            let _ = none;
             // Cumulative from the top: a pixel of bin b counts for every k <= b.
             let (mut a, mut cc, mut ff) = (0u64, 0u64, 0u64);
             for k in (0..THRESHOLDS).rev() {

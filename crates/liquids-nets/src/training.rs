@@ -385,12 +385,10 @@ fn step(
                     ));
                     state = next;
                 }
-                let n = losses.len() as f64;
                 let loss = Tensor::cat(losses, 0).mean();
                 let l = loss.clone().into_scalar::<f32>() as f64;
                 let grads = GradientsParams::from_grads(loss.backward(), &m);
                 m = optim.step(lr, m, grads);
-                let _ = n;
                 total += l;
                 chunks += 1;
                 // Truncate: carry the state's values, not its history.

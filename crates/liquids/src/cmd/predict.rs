@@ -117,12 +117,7 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
             .to_rgb8();
         let (w, h) = (img.width() as usize, img.height() as usize);
         let n = w * h;
-        let mut v = vec![0f32; 3 * n];
-        for (i, p) in img.pixels().enumerate() {
-            for c in 0..3 {
-                v[c * n + i] = p[c] as f32 / 255.0;
-            }
-        }
+        let v = liquids_data::reader::rgb_to_chw(&img);
         let x = image_tensor(&cfg, 3, h, w, v, &dev).with_context(|| f.display().to_string())?;
         let logits: Tensor<4> = match (&net, &mut lstm, &mut mf) {
             (Net::Cnn(m), _, _) => m.forward(x),
