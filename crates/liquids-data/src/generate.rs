@@ -175,11 +175,24 @@ pub fn write_dataset_json(root: &Path, d: &DatasetJson) -> Result<()> {
             return Err(Error::OutputExists(root.to_path_buf()));
         }
     }
-    std::fs::create_dir_all(root).map_err(io_err(root))?;
-    // A unique temporary name per process: shards may write at the same moment.
-    let tmp = root.join(format!(".dataset.json.{}.tmp", std::process::id()));
-    std::fs::write(&tmp, &text).map_err(io_err(&tmp))?;
-    std::fs::rename(&tmp, &path).map_err(io_err(&path))
+    write_atomic(&path, text.as_bytes())
+}
+
+/// Writes `bytes` to `path` under a temporary name unique to this process (shards may write
+/// at the same moment), then renames it; creates the parent directory.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let parent = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent).map_err(io_err(parent))?;
+    let name = path
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = parent.join(format!(".{name}.{}.tmp", std::process::id()));
+    std::fs::write(&tmp, bytes).map_err(io_err(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io_err(path))
 }
 
 /// Generates this shard's part of the dataset of `cfg` into `root`.

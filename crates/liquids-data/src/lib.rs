@@ -9,17 +9,22 @@
 //! DATASET/sims/<sim-id>/            liquids simulate output (sim.json, poses.json, particles.lqp)
 //! DATASET/sequences/<seq-id>/       liquids render output (meta.json, rgb/, labels/, depth/)
 //! ```
+//!
+//! A dataset of real recordings (`liquids real import`, [`real`]) has the same `sequences/`
+//! layout and a `dataset.json` of format `liquids-real/1`.
 
 pub mod config;
 pub mod generate;
 pub mod plan;
 pub mod reader;
+pub mod real;
 pub mod verify;
 
 pub use config::DatasetConfig;
 pub use generate::{generate, Event, Phase, Shard, Summary};
 pub use plan::{plan, DatasetJson, Experiment, Part, SequenceEntry};
-pub use reader::{Dataset, FrameDataset, Input, Loader, RunDataset, Sample, Target};
+pub use reader::{Dataset, DatasetKind, FrameDataset, Input, Loader, RunDataset, Sample, Seq, Target};
+pub use real::{RealDatasetJson, Recording};
 
 /// The version of this code, written into every `dataset.json`.
 pub const CODE_VERSION: &str = concat!("liquids-data ", env!("CARGO_PKG_VERSION"));

@@ -18,7 +18,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::generate::sequence_dir;
-use crate::plan::{derive_seed, read_dataset_json, DatasetJson, Experiment, Part, SequenceEntry};
+use crate::plan::{derive_seed, read_dataset_json, DatasetJson, Experiment, Part, Splits};
+use crate::real::{parse_real, RealDatasetJson, REAL_FORMAT};
 use crate::{Error, Result};
 
 /// What the network is asked to find.
@@ -227,44 +228,117 @@ pub fn crop_near_liquid(s: &Sample, size: u32, rng: &mut ChaCha8Rng) -> Sample {
     }
 }
 
+/// One sequence of a dataset, synthetic or real, as the readers see it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Seq {
+    /// Id, also its directory name under `sequences/`.
+    pub id: String,
+    /// Its frame numbers.
+    pub frames: Range<usize>,
+    /// Frame size (pixels).
+    pub size: (u32, u32),
+    /// Whether liquid was rendered (false: a negative sequence) or, for a real recording,
+    /// whether any frame has liquid.
+    pub liquid: bool,
+    /// Its part in each experiment.
+    pub splits: Splits,
+}
+
+/// What a dataset holds.
+#[derive(Clone, Debug)]
+pub enum DatasetKind {
+    /// Rendered from simulations (`liquids generate`).
+    Synthetic(DatasetJson),
+    /// Real recordings (`liquids real import`).
+    Real(RealDatasetJson),
+}
+
 /// A dataset opened for reading.
 #[derive(Clone, Debug)]
 pub struct Dataset {
     root: PathBuf,
-    json: DatasetJson,
+    kind: DatasetKind,
+    seqs: Vec<Seq>,
 }
 
 impl Dataset {
-    /// Opens `root/dataset.json`.
+    /// Opens `root/dataset.json`, synthetic or real.
     pub fn open(root: &Path) -> Result<Dataset> {
+        let path = root.join("dataset.json");
+        let text = std::fs::read_to_string(&path).map_err(crate::io_err(&path))?;
+        #[derive(Deserialize)]
+        struct Probe {
+            format: String,
+        }
+        let probe: Probe = serde_json::from_str(&text).map_err(|e| Error::Format {
+            path: path.clone(),
+            what: e.to_string(),
+        })?;
+        let kind = if probe.format == REAL_FORMAT {
+            DatasetKind::Real(parse_real(&path, &text)?)
+        } else {
+            DatasetKind::Synthetic(read_dataset_json(root)?)
+        };
+        let seqs = match &kind {
+            DatasetKind::Synthetic(d) => d
+                .sequences
+                .iter()
+                .map(|s| Seq {
+                    id: s.id.clone(),
+                    frames: d.config.frames[0]..d.config.frames[1],
+                    size: (d.config.width, d.config.height),
+                    liquid: s.liquid,
+                    splits: s.splits.clone(),
+                })
+                .collect(),
+            DatasetKind::Real(d) => d
+                .recordings
+                .iter()
+                .map(|r| Seq {
+                    id: r.id.clone(),
+                    frames: 0..r.frames,
+                    size: (r.width, r.height),
+                    liquid: r.liquid,
+                    splits: r.splits.clone(),
+                })
+                .collect(),
+        };
         Ok(Dataset {
             root: root.to_path_buf(),
-            json: read_dataset_json(root)?,
+            kind,
+            seqs,
         })
     }
 
-    /// Its plan.
-    pub fn json(&self) -> &DatasetJson {
-        &self.json
+    /// What it holds.
+    pub fn kind(&self) -> &DatasetKind {
+        &self.kind
+    }
+
+    /// The plan of a synthetic dataset (`None` for real recordings).
+    pub fn synthetic(&self) -> Option<&DatasetJson> {
+        match &self.kind {
+            DatasetKind::Synthetic(d) => Some(d),
+            DatasetKind::Real(_) => None,
+        }
+    }
+
+    /// Every sequence, in dataset order.
+    pub fn sequences(&self) -> &[Seq] {
+        &self.seqs
     }
 
     /// The sequences of `part` of experiment `e`, in dataset order.
-    pub fn split(&self, e: Experiment, part: Part) -> Vec<&SequenceEntry> {
-        self.json
-            .sequences
+    pub fn split(&self, e: Experiment, part: Part) -> Vec<&Seq> {
+        self.seqs
             .iter()
             .filter(|s| s.splits.get(e) == Some(part))
             .collect()
     }
 
     /// Directory of a sequence.
-    pub fn dir(&self, s: &SequenceEntry) -> PathBuf {
+    pub fn dir(&self, s: &Seq) -> PathBuf {
         sequence_dir(&self.root, &s.id)
-    }
-
-    /// The frame numbers every sequence has.
-    pub fn frames(&self) -> Range<usize> {
-        self.json.config.frames[0]..self.json.config.frames[1]
     }
 }
 
@@ -286,7 +360,7 @@ impl FrameDataset {
     /// Every frame of `sequences`.
     pub fn new(
         ds: &Dataset,
-        sequences: &[&SequenceEntry],
+        sequences: &[&Seq],
         input: Input,
         target: Target,
         crop: Option<u32>,
@@ -294,7 +368,7 @@ impl FrameDataset {
     ) -> FrameDataset {
         let items = sequences
             .iter()
-            .flat_map(|s| ds.frames().map(move |k| (ds.dir(s), k)))
+            .flat_map(|s| s.frames.clone().map(move |k| (ds.dir(s), k)))
             .collect();
         FrameDataset {
             items,
@@ -353,16 +427,15 @@ impl RunDataset {
     /// Windows of the last `window` frames ending at every frame that has that many before it.
     pub fn windows(
         ds: &Dataset,
-        sequences: &[&SequenceEntry],
+        sequences: &[&Seq],
         window: usize,
         input: Input,
         target: Target,
     ) -> RunDataset {
-        let f = ds.frames();
         let items = sequences
             .iter()
             .flat_map(|s| {
-                let dir = ds.dir(s);
+                let (dir, f) = (ds.dir(s), s.frames.clone());
                 (f.start + window.max(1) - 1..f.end)
                     .map(move |end| (dir.clone(), end + 1 - window.max(1)))
             })
@@ -380,18 +453,17 @@ impl RunDataset {
     /// Sequences of `length` frames from offsets `stride` apart.
     pub fn sequences(
         ds: &Dataset,
-        sequences: &[&SequenceEntry],
+        sequences: &[&Seq],
         length: usize,
         stride: usize,
         input: Input,
         target: Target,
     ) -> RunDataset {
-        let f = ds.frames();
         let length = length.max(1);
         let items = sequences
             .iter()
             .flat_map(|s| {
-                let dir = ds.dir(s);
+                let (dir, f) = (ds.dir(s), s.frames.clone());
                 (f.start..f.end.saturating_sub(length - 1))
                     .step_by(stride.max(1))
                     .map(move |a| (dir.clone(), a))

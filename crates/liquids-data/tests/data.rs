@@ -160,7 +160,7 @@ fn readers_give_frames_crops_windows_sequences_and_segmented_input() {
     let root = dir.path().join("d");
     generate(&cfg, &root, Shard::ALL, Phase::All, &mut |_| {}).unwrap();
     let ds = Dataset::open(&root).unwrap();
-    let all: Vec<_> = ds.json().sequences.iter().collect();
+    let all: Vec<_> = ds.sequences().iter().collect();
     let train = ds.split(Experiment::E1, Part::Train);
     let test = ds.split(Experiment::E1, Part::Test);
     assert!(!train.is_empty() || !test.is_empty());

@@ -16,6 +16,7 @@ pub mod ray;
 pub mod sequence;
 pub mod surface;
 pub mod texture;
+pub mod thermal;
 pub mod trace;
 
 pub use background::{Environment, Image, Source, Video};
@@ -24,6 +25,7 @@ pub use camera::{Camera, View};
 pub use ray::Ray;
 pub use sequence::{render_sequence, RenderConfig, RenderMeta, RenderReport};
 pub use surface::SurfaceConfig;
+pub use thermal::{CalibrationBoard, ThermalConfig};
 pub use trace::{FrameImages, LiquidOptics, Object, World};
 
 /// The version of this code, written into every output.

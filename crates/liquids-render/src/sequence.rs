@@ -17,6 +17,7 @@ use crate::background::{Environment, Source, Video};
 use crate::bvh::Bvh;
 use crate::camera::{sample_pattern, Camera, View};
 use crate::surface::{self, SurfaceConfig};
+use crate::thermal::{self as thermal_cam, CalibrationBoard, ThermalConfig};
 use crate::texture::{self, Role, TABLE_TEXTURE};
 use crate::trace::{self, default_lights, BackgroundPlane, Instance, LiquidOptics, Object, World};
 use crate::{io_err, Error, Result, CODE_VERSION};
@@ -61,6 +62,10 @@ pub struct RenderConfig {
     pub mesh_segments: usize,
     /// Liquid surface reconstruction.
     pub surface: SurfaceConfig,
+    /// A thermal camera beside the colour one (the synthetic rig for real-video labelling):
+    /// adds `thermal/NNNNNN.png`, `thermal.json` and `calibration/` (see [`crate::thermal`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub thermal: Option<ThermalConfig>,
 }
 
 impl Default for RenderConfig {
@@ -85,6 +90,7 @@ impl Default for RenderConfig {
             max_depth: 8,
             mesh_segments: 96,
             surface: SurfaceConfig::default(),
+            thermal: None,
         }
     }
 }
@@ -199,6 +205,9 @@ impl RenderConfig {
             if b <= a {
                 return bad("frames", format!("{a}..{b}"), "the range is empty".into());
             }
+        }
+        if let Some(t) = &self.thermal {
+            t.validate()?;
         }
         self.surface.validate()
     }
@@ -557,6 +566,11 @@ pub fn render_sequence(
         std::fs::create_dir_all(&d).map_err(io_err(&d))?;
     }
     let samples = sample_pattern(cfg.spp);
+    let thermal = cfg
+        .thermal
+        .as_ref()
+        .map(|t| write_thermal_rig(&tmp, &assets, &poses.frames[first], &camera, t, &samples))
+        .transpose()?;
     let spacing = sim.config.solver.spacing;
     let mut timing = Timing {
         threads: rayon::current_num_threads(),
@@ -623,12 +637,16 @@ pub fn render_sequence(
                         let rgb = trace::render_rgb(&world, &camera, &samples);
                         let t4 = Instant::now();
                         let (labels, depth) = trace::render_labels(&world, &camera);
+                        let thermal = thermal.as_ref().map(|(t, tcam)| {
+                            thermal_cam::render_thermal(&world, tcam, t, None, k as u64)
+                        });
                         let t5 = Instant::now();
                         Rendered {
                             k,
                             rgb,
                             labels,
                             depth,
+                            thermal,
                             times: [(t4 - t3).as_secs_f64(), (t5 - t4).as_secs_f64()],
                         }
                     },
@@ -699,14 +717,91 @@ struct Rendered {
     rgb: Vec<[u8; 3]>,
     labels: Vec<[u8; 4]>,
     depth: Vec<u16>,
-    /// Seconds: colour, labels.
+    /// The thermal camera's image (centikelvin), with a thermal rig.
+    thermal: Option<Vec<u16>>,
+    /// Seconds: colour, labels (and thermal).
     times: [f64; 2],
 }
 
 fn write_rendered(dir: &Path, cfg: &RenderConfig, r: Rendered) -> Result<f64> {
     let t = Instant::now();
+    if let (Some(img), Some(tc)) = (r.thermal, &cfg.thermal) {
+        let p = dir.join("thermal").join(format!("{:06}.png", r.k));
+        save_png::<Luma<u16>>(&p, tc.width, tc.height, img)?;
+    }
     write_frame(dir, r.k, cfg.width, cfg.height, r.rgb, r.labels, r.depth)?;
     Ok(t.elapsed().as_secs_f64())
+}
+
+/// `thermal.json` of a sequence rendered with a thermal rig.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ThermalMeta {
+    /// The thermal camera.
+    pub camera: Camera,
+    /// Its settings.
+    pub config: ThermalConfig,
+    /// PNG value per kelvin.
+    pub kelvin_scale: f32,
+    /// The calibration board of `calibration/`.
+    pub board: CalibrationBoard,
+    /// The board's inner corners (row by row along x) in the colour image (pixels, the
+    /// top-left corner of the image at (0, 0)), exact.
+    pub board_corners_rgb: Vec<[f32; 2]>,
+    /// The same corners in the thermal image, exact.
+    pub board_corners_thermal: Vec<[f32; 2]>,
+}
+
+/// Renders the rig's calibration pair (`calibration/rgb.png`, `calibration/thermal.png`: the
+/// heated board on the empty table) and writes `thermal.json` and `thermal/`; returns the
+/// thermal settings and camera for the frames.
+fn write_thermal_rig(
+    dir: &Path,
+    assets: &SceneAssets,
+    poses: &FramePoses,
+    camera: &Camera,
+    t: &ThermalConfig,
+    samples: &[(f32, f32)],
+) -> Result<(ThermalConfig, Camera)> {
+    let tcam = t.camera(camera);
+    let board = CalibrationBoard::under(assets.scene.focus());
+    let mut world = assets.world(poses, None, None);
+    world.instances.retain(|i| i.object == Object::Table);
+    world.instances.push(board.instance());
+    let cal = dir.join("calibration");
+    for d in [cal.clone(), dir.join("thermal")] {
+        std::fs::create_dir_all(&d).map_err(io_err(&d))?;
+    }
+    let rgb = trace::render_rgb(&world, camera, samples);
+    save_png::<Rgb<u8>>(
+        &cal.join("rgb.png"),
+        camera.width,
+        camera.height,
+        rgb.into_flattened(),
+    )?;
+    let th = thermal_cam::render_thermal(&world, &tcam, t, Some(&board), u64::MAX);
+    save_png::<Luma<u16>>(&cal.join("thermal.png"), tcam.width, tcam.height, th)?;
+    let project = |c: &Camera| -> Vec<[f32; 2]> {
+        board
+            .inner_corners()
+            .iter()
+            .filter_map(|p| c.project(*p).map(|(x, y, _)| [x, y]))
+            .collect()
+    };
+    let meta = ThermalMeta {
+        camera: tcam,
+        config: t.clone(),
+        kelvin_scale: thermal_cam::KELVIN_SCALE,
+        board,
+        board_corners_rgb: project(camera),
+        board_corners_thermal: project(&tcam),
+    };
+    let p = dir.join("thermal.json");
+    let text = serde_json::to_string_pretty(&meta).map_err(|source| Error::Json {
+        path: p.clone(),
+        source,
+    })?;
+    std::fs::write(&p, text).map_err(io_err(&p))?;
+    Ok((t.clone(), tcam))
 }
 
 fn png_err(path: &Path) -> impl FnOnce(image::ImageError) -> Error + '_ {

@@ -35,6 +35,9 @@ enum Pattern {
     Spiral(Vec3, Vec3, u32, f32),
     /// Speckled stoneware: dots of b, dense and small.
     Speckle(Vec3, Vec3),
+    /// A flat checkerboard in the x-y plane: squares of side `square` metres, `a` where
+    /// `floor(x / square) + floor(y / square)` is even (the square at the origin), else `b`.
+    Board(Vec3, Vec3, f32),
 }
 
 /// A named procedural texture.
@@ -185,6 +188,17 @@ pub fn find(role: Role, key: &str) -> crate::Result<(usize, Texture)> {
 }
 
 impl Texture {
+    /// A matte printed calibration checkerboard of `square`-metre squares in the x-y plane of
+    /// its object, black at the origin's square.
+    pub const fn board(square: f32) -> Texture {
+        tex(
+            "calibration-board",
+            Pattern::Board(rgb(0.03, 0.03, 0.03), rgb(0.85, 0.85, 0.83), square),
+            0.02,
+            10.0,
+        )
+    }
+
     /// The surface at point `p` of the object's own frame (m).
     pub fn at(&self, p: Vec3) -> Surface {
         let theta = || p.y.atan2(p.x); // -pi..pi, only for the patterns around the axis
@@ -228,6 +242,14 @@ impl Texture {
             Pattern::Spiral(a, b, stripes, turns) => {
                 let s = theta() / std::f32::consts::TAU * stripes as f32 + p.z * turns;
                 if s.rem_euclid(1.0) < 0.5 {
+                    a
+                } else {
+                    b
+                }
+            }
+            Pattern::Board(a, b, square) => {
+                let (i, j) = ((p.x / square).floor() as i64, (p.y / square).floor() as i64);
+                if (i + j).rem_euclid(2) == 0 {
                     a
                 } else {
                     b

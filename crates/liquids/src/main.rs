@@ -30,6 +30,9 @@ enum Command {
     Train(cmd::train::Args),
     /// Run a trained network on images, frames or a video.
     Predict(cmd::predict::Args),
+    /// Real video: calibrate a thermal camera to the RGB one, import labelled recordings, or
+    /// test the path on the synthetic rig.
+    Real(cmd::real::Args),
     /// Score liquid-probability maps against labels: precision and recall at slack.
     Eval(cmd::eval::Args),
     /// Run the paper's experiments end to end (dataset, training, evaluation, REPORT.md).
@@ -50,6 +53,7 @@ fn main() {
         Command::Train(a) => cmd::train::run(a, cli.quiet),
         Command::Predict(a) => cmd::predict::run(a, cli.quiet),
         Command::Eval(a) => cmd::eval::run(a, cli.quiet),
+        Command::Real(a) => cmd::real::run(a, cli.quiet),
         Command::Experiment(a) => cmd::experiment::run_cmd(a, cli.quiet),
         Command::Bench(a) => cmd::bench::run(a, cli.quiet),
         Command::Validate(a) => cmd::validate::run(a, cli.quiet),

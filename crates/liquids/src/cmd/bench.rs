@@ -196,8 +196,10 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
         } => {
             let ds = Dataset::open(&dataset)
                 .with_context(|| format!("opening {}", dataset.display()))?;
-            let all: Vec<_> = ds.json().sequences.iter().collect();
-            let (w, h) = (ds.json().config.width, ds.json().config.height);
+            let all: Vec<_> = ds.sequences().iter().collect();
+            let Some(&(w, h)) = all.first().map(|s| &s.size) else {
+                anyhow::bail!("{}: no sequences", dataset.display())
+            };
             println!(
                 "{}: {} sequences, {w}x{h}, {workers} workers",
                 dataset.display(),
@@ -244,7 +246,7 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
                     count as f64 / secs
                 );
             }
-            let window = 32.min(ds.frames().len());
+            let window = 32.min(all[0].frames.len());
             let runs = RunDataset::windows(&ds, &all, window, Input::Rgb, Target::Detection);
             let n = (items / window).max(1).min(runs.len());
             let t = Instant::now();

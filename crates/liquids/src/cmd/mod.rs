@@ -6,6 +6,7 @@ pub mod eval;
 pub mod experiment;
 pub mod generate;
 pub mod predict;
+pub mod real;
 pub mod render;
 pub mod simulate;
 pub mod train;

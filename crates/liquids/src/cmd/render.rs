@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use liquids_render::sequence::{parse_frames, parse_reflectivity, parse_size};
 use liquids_render::texture::{self, Role};
-use liquids_render::{render_sequence, RenderConfig, Source, View};
+use liquids_render::{render_sequence, RenderConfig, Source, ThermalConfig, View};
 
 use crate::progress::bar;
 
@@ -53,6 +53,18 @@ pub struct Args {
     /// Largest number of liquid interfaces a path meets.
     #[arg(long, default_value_t = 8)]
     max_depth: u32,
+    /// Also render a thermal camera beside the colour one (the synthetic rig of `liquids
+    /// real`): hot liquid, cool surroundings, sensor blur and noise; writes thermal/ (16-bit
+    /// centikelvin PNGs), thermal.json and a calibration pair in calibration/.
+    #[arg(long)]
+    thermal: bool,
+    /// The thermal camera's settings as JSON (every field of liquids_render::ThermalConfig
+    /// optional: offset_m, width, height, vfov_deg, liquid_c, ..., blur_px, noise_k, spp, seed).
+    #[arg(long, value_name = "FILE", requires = "thermal")]
+    thermal_config: Option<PathBuf>,
+    /// Thermal image size WIDTHxHEIGHT (overrides the config file).
+    #[arg(long, requires = "thermal")]
+    thermal_size: Option<String>,
     /// Instead of rendering, write the first frame's scene (meshes as PLY, panorama and
     /// background as PNG, camera and lights as JSON) into this directory, for other renderers
     /// or for inspection.
@@ -91,9 +103,29 @@ fn config(a: &Args) -> Result<RenderConfig> {
         frames,
         spp: a.spp,
         max_depth: a.max_depth,
+        thermal: thermal_config(a)?,
         ..RenderConfig::default()
     };
     Ok(cfg)
+}
+
+fn thermal_config(a: &Args) -> Result<Option<ThermalConfig>> {
+    if !a.thermal {
+        return Ok(None);
+    }
+    let mut t = match &a.thermal_config {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            serde_json::from_str::<ThermalConfig>(&text)
+                .with_context(|| format!("{}: not a thermal camera configuration", p.display()))?
+        }
+        None => ThermalConfig::default(),
+    };
+    if let Some(s) = &a.thermal_size {
+        (t.width, t.height) = parse_size(s).context("--thermal-size")?;
+    }
+    Ok(Some(t))
 }
 
 pub fn run(a: Args, quiet: bool) -> Result<()> {
