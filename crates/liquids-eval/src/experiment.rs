@@ -12,8 +12,12 @@ use liquids_nets::training::{latest_checkpoint, train, Task, TrainConfig};
 use liquids_nets::ModelKind;
 use serde::{Deserialize, Serialize};
 
+use crate::qualitative::{
+    compose_grid, display_name, read_selection, write_png, Qualitative, QualitativeOptions,
+};
 use crate::score::{write_report, Summary};
-use crate::{Error, Result};
+use crate::visual::VideoEncoder;
+use crate::{write_atomic, Error, Result};
 
 /// Sizes of an experiment run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -195,6 +199,7 @@ pub fn run(
     order.sort_by_key(|e| Experiment::ALL.iter().position(|x| x == e));
     let device = burn::tensor::Device::flex();
     let mut rows = Vec::new();
+    let mut figures = Vec::new();
     for e in order {
         for (kind, task) in ExperimentPreset::networks(e) {
             let name = format!("{}-{}", e.name(), kind.name());
@@ -230,32 +235,47 @@ pub fn run(
             let eval_dir = out.join("eval").join(&name);
             let summary_path = eval_dir.join("summary.json");
             let t = Instant::now();
-            let (summary, sequences, eval_s) = match std::fs::read_to_string(&summary_path)
+            // Reused only when both the summary and the grid's selected frames are there.
+            let reuse = std::fs::read_to_string(&summary_path)
                 .ok()
                 .and_then(|s| serde_json::from_str::<(Summary, usize)>(&s).ok())
-            {
+                .filter(|_| read_selection(&eval_dir).is_some());
+            let (summary, sequences, eval_s) = match reuse {
                 Some((s, n)) => (s, n, 0.0),
                 None => {
                     progress(&format!("evaluating {name}"));
                     let ckpt = latest_checkpoint(&run_dir)?.join("weights.safetensors");
                     let net = liquids_nets::checkpoint::load(&ckpt, None, None, &device)?;
-                    let (input, target) = task.io();
-                    let (acc, n) = crate::network::evaluate(
+                    let mut q = Qualitative::new(
+                        &dataset,
+                        e,
+                        task.io().1,
+                        &eval_dir,
+                        QualitativeOptions::new(Some(0), display_name(kind)),
+                        VideoEncoder::default(),
+                    )?;
+                    let per = crate::network::evaluate_visiting(
                         &net,
                         &dataset,
                         e,
-                        input,
-                        target,
+                        task.io(),
                         &crate::DEFAULT_SLACKS,
                         &device,
+                        &mut |f| q.visit(f),
                     )?;
+                    q.finish()?;
+                    let mut acc = crate::Accumulator::new(&crate::DEFAULT_SLACKS);
+                    for (_, a) in &per {
+                        acc.merge(a);
+                    }
+                    let n = per.len();
                     let s = write_report(&acc, &eval_dir)?;
                     let text =
                         serde_json::to_string_pretty(&(&s, n)).map_err(|err| Error::File {
                             path: summary_path.clone(),
                             what: err.to_string(),
                         })?;
-                    std::fs::write(&summary_path, text).map_err(io(&summary_path))?;
+                    write_atomic(&summary_path, text.as_bytes())?;
                     (s, n, t.elapsed().as_secs_f64())
                 }
             };
@@ -270,11 +290,46 @@ pub fn run(
                 seconds: [train_s, eval_s],
             });
         }
+        figures.push(experiment_grid(e, &dataset, out)?);
     }
-    let report = report(preset, &rows, &stages);
+    let report = report(preset, &rows, &stages, &figures);
     let p = out.join("REPORT.md");
-    std::fs::write(&p, report).map_err(io(&p))?;
+    write_atomic(&p, report.as_bytes())?;
     Ok(rows)
+}
+
+/// Composes `DIR/figures/<experiment>-grid.png` from the selected frames of the experiment's
+/// evaluations (rows: the first network's selection; columns: input, labels, each network);
+/// returns its path relative to `DIR`.
+fn experiment_grid(e: Experiment, dataset: &Path, out: &Path) -> Result<String> {
+    let nets = ExperimentPreset::networks(e);
+    let eval_dir = |kind: ModelKind| {
+        out.join("eval")
+            .join(format!("{}-{}", e.name(), kind.name()))
+    };
+    let first = eval_dir(nets[0].0);
+    let rows = read_selection(&first).ok_or_else(|| Error::File {
+        path: first.join("selected"),
+        what: "no selected frames".into(),
+    })?;
+    let columns: Vec<(String, PathBuf)> = nets
+        .iter()
+        .map(|(kind, _)| {
+            (
+                display_name(*kind).to_string(),
+                eval_dir(*kind).join("selected"),
+            )
+        })
+        .collect();
+    let img = compose_grid(dataset, nets[0].1.io().1, &rows, &columns)?;
+    let dir = out.join("figures");
+    std::fs::create_dir_all(&dir).map_err(|source| Error::Io {
+        path: dir.clone(),
+        source,
+    })?;
+    let name = format!("{}-grid.png", e.name());
+    write_png(&image::DynamicImage::ImageRgb8(img), &dir.join(&name))?;
+    Ok(format!("figures/{name}"))
 }
 
 fn f1_at(r: &Row, slack: f64) -> Option<f64> {
@@ -285,7 +340,12 @@ fn f1_at(r: &Row, slack: f64) -> Option<f64> {
         .and_then(|s| s.best_f1)
 }
 
-fn report(preset: &ExperimentPreset, rows: &[Row], stages: &[(String, f64)]) -> String {
+fn report(
+    preset: &ExperimentPreset,
+    rows: &[Row],
+    stages: &[(String, f64)],
+    figures: &[String],
+) -> String {
     let mut s = String::new();
     let fmt = |v: Option<f64>| v.map_or("undefined".to_string(), |x| format!("{x:.3}"));
     let _ = writeln!(s, "# Experiments, preset `{}`\n", preset.name);
@@ -333,8 +393,27 @@ fn report(preset: &ExperimentPreset, rows: &[Row], stages: &[(String, f64)]) -> 
     }
     let _ = writeln!(
         s,
-        "\nCurves: `eval/<experiment>-<network>/pr.svg`; counts: `pr.csv`.\n"
+        "\nPrecision-recall curves per slack (also as `pr.svg`; counts in `pr.csv`): {}.\n",
+        rows.iter()
+            .map(|r| {
+                let name = format!("{}-{}", r.experiment, r.model);
+                format!("[{name}](eval/{name}/pr.png)")
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
     );
+    if !figures.is_empty() {
+        let _ = writeln!(
+            s,
+            "Qualitative grids (rows: test sequences at their frame with the most liquid, the \
+             last a negative sequence where the split has one; columns: input, labels, each \
+             network's liquid probability):\n"
+        );
+        for f in figures {
+            let alt = f.trim_start_matches("figures/").trim_end_matches(".png");
+            let _ = writeln!(s, "![{alt}]({f})\n");
+        }
+    }
     let _ = writeln!(
         s,
         "## The paper's findings, side by side (best F1 at slack 2)\n"

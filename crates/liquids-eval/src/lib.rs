@@ -1,12 +1,17 @@
 //! Evaluation for `liquids`: exact Euclidean distance transforms, pixel precision and recall
-//! at slack over all thresholds in one pass, and reports (`pr.csv`, `summary.json`).
+//! at slack over all thresholds in one pass, and reports (`pr.csv`, `summary.json`, curves as
+//! `pr.svg` and `pr.png`), heatmap videos and qualitative grids.
 
 pub mod edt;
 pub mod experiment;
+pub mod font;
 pub mod metric;
 pub mod network;
 pub mod plot;
+pub mod qualitative;
+pub mod raster;
 pub mod score;
+pub mod visual;
 
 pub use metric::{Accumulator, Counts, SlackSummary, DEFAULT_SLACKS, THRESHOLDS};
 
@@ -40,3 +45,24 @@ pub enum Error {
 
 /// Result with this crate's [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
+
+/// Writes `bytes` to `path` under a temporary name in the same folder, then renames it, so
+/// that `path` is either absent, the old file or the whole new one.
+pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.partial"));
+    std::fs::write(&tmp, bytes).map_err(|source| Error::Io {
+        path: tmp.clone(),
+        source,
+    })?;
+    std::fs::rename(&tmp, path).map_err(|source| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    })
+}

@@ -42,6 +42,50 @@ pub fn evaluate_per_sequence(
     slacks: &[f64],
     device: &Device,
 ) -> Result<Vec<(String, Accumulator)>> {
+    evaluate_visiting(
+        net,
+        root,
+        split,
+        (input, target),
+        slacks,
+        device,
+        &mut |_| Ok(()),
+    )
+}
+
+/// One evaluated frame, as [`evaluate_visiting`] shows it to its visitor.
+#[derive(Clone, Copy, Debug)]
+pub struct FrameView<'a> {
+    /// The sequence id.
+    pub sequence: &'a str,
+    /// Whether the sequence has liquid (false: a negative sequence).
+    pub liquid: bool,
+    /// The sequence directory (`rgb/`, `labels/`).
+    pub dir: &'a Path,
+    /// The frame number.
+    pub frame: usize,
+    /// Width of the maps (the network's input size).
+    pub width: usize,
+    /// Height of the maps.
+    pub height: usize,
+    /// Liquid probability per pixel, row-major.
+    pub probability: &'a [f32],
+    /// Truth per pixel, row-major.
+    pub truth: &'a [bool],
+}
+
+/// As [`evaluate_per_sequence`] (reader input and target as `io`), showing every frame in
+/// order to `visit` after scoring it; an error from `visit` stops the evaluation.
+pub fn evaluate_visiting(
+    net: &Net,
+    root: &Path,
+    split: Experiment,
+    io: (Input, Target),
+    slacks: &[f64],
+    device: &Device,
+    visit: &mut dyn FnMut(&FrameView) -> Result<()>,
+) -> Result<Vec<(String, Accumulator)>> {
+    let (input, target) = io;
     let ds = Dataset::open(root)?;
     let seqs = ds.split(split, Part::Test);
     if seqs.is_empty() {
@@ -74,7 +118,7 @@ pub fn evaluate_per_sequence(
             Net::MfCnn(m) => Some(MfStream::new(m)),
             _ => None,
         };
-        for k in ds.frames() {
+        for k in s.frames.clone() {
             let f = load_frame(&dir, k, input, target)?;
             let (w, h) = (f.width as usize, f.height as usize);
             let x = Tensor::<4>::from_data(TensorData::new(f.input, [1, f.channels, h, w]), device);
@@ -97,6 +141,16 @@ pub fn evaluate_per_sequence(
                 .collect();
             let truth: Vec<bool> = f.target.iter().map(|&t| t == 1).collect();
             acc.add(&prob, &truth, w, h);
+            visit(&FrameView {
+                sequence: &s.id,
+                liquid: s.liquid,
+                dir: &dir,
+                frame: k,
+                width: w,
+                height: h,
+                probability: &prob,
+                truth: &truth,
+            })?;
         }
         out.push((s.id.clone(), acc));
     }

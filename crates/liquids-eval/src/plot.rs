@@ -1,108 +1,379 @@
-//! Precision-recall curves as SVG: one curve per slack level, like the paper's figures.
+//! Figures as a small display list (polylines, rectangles, text), rendered both to SVG and,
+//! by our own rasteriser and embedded font, to an RGB image, so the two agree in size and
+//! layout; and the precision-recall figure: one curve per slack level, like the paper's
+//! figures 5 and 6.
 
 use std::fmt::Write as _;
 
-use crate::metric::{Accumulator, THRESHOLDS};
+use image::RgbImage;
 
-/// Colours of the curves, by slack level.
-const COLOURS: [&str; 8] = [
-    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
+use crate::metric::{Accumulator, THRESHOLDS};
+use crate::raster::{self, Anchor, Colour};
+
+/// Colours of the curves, by slack level (matplotlib's "tab10").
+pub const COLOURS: [Colour; 8] = [
+    [0x1f, 0x77, 0xb4],
+    [0xff, 0x7f, 0x0e],
+    [0x2c, 0xa0, 0x2c],
+    [0xd6, 0x27, 0x28],
+    [0x94, 0x67, 0xbd],
+    [0x8c, 0x56, 0x4b],
+    [0xe3, 0x77, 0xc2],
+    [0x7f, 0x7f, 0x7f],
 ];
 
-/// An SVG of precision (y) against recall (x) over the thresholds, one polyline per slack
-/// (points where both are defined), with axes, a grid and a legend.
-pub fn pr_svg(acc: &Accumulator, title: &str) -> String {
+/// One drawing operation.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Shape {
+    /// A stroked open polyline (a line when it has two points), round caps and joins.
+    Polyline {
+        /// Its points, in pixels.
+        points: Vec<[f64; 2]>,
+        /// Stroke width in pixels.
+        width: f64,
+        /// Stroke colour.
+        colour: Colour,
+    },
+    /// A rectangle, filled and/or stroked.
+    Rect {
+        /// Left edge.
+        x: f64,
+        /// Top edge.
+        y: f64,
+        /// Width.
+        width: f64,
+        /// Height.
+        height: f64,
+        /// Fill colour.
+        fill: Option<Colour>,
+        /// Stroke colour and width.
+        stroke: Option<(Colour, f64)>,
+    },
+    /// A line of text in the embedded font (13 pixels).
+    Text {
+        /// Anchor point on the baseline.
+        x: f64,
+        /// Baseline.
+        y: f64,
+        /// The text (printable ASCII; other characters draw as `?`).
+        text: String,
+        /// Where `(x, y)` lies along the text.
+        anchor: Anchor,
+        /// Turned 90 degrees counter-clockwise about `(x, y)` (reads upwards).
+        vertical: bool,
+        /// Colour.
+        colour: Colour,
+    },
+}
+
+/// A figure: a size, a background and shapes drawn in order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Figure {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Background colour.
+    pub background: Colour,
+    /// The shapes, back to front.
+    pub shapes: Vec<Shape>,
+}
+
+fn hex(c: Colour) -> String {
+    format!("#{:02x}{:02x}{:02x}", c[0], c[1], c[2])
+}
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+impl Figure {
+    /// An empty figure on `background`.
+    pub fn new(width: u32, height: u32, background: Colour) -> Figure {
+        Figure {
+            width,
+            height,
+            background,
+            shapes: Vec::new(),
+        }
+    }
+
+    /// Adds a line from `a` to `b`.
+    pub fn line(&mut self, a: [f64; 2], b: [f64; 2], width: f64, colour: Colour) {
+        self.shapes.push(Shape::Polyline {
+            points: vec![a, b],
+            width,
+            colour,
+        });
+    }
+
+    /// Adds horizontal text.
+    pub fn text(&mut self, x: f64, y: f64, text: &str, anchor: Anchor, colour: Colour) {
+        self.shapes.push(Shape::Text {
+            x,
+            y,
+            text: text.to_string(),
+            anchor,
+            vertical: false,
+            colour,
+        });
+    }
+
+    /// The figure as SVG (text in DejaVu Sans 13 px where the viewer has it).
+    pub fn to_svg(&self) -> String {
+        let (w, h) = (self.width, self.height);
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="DejaVu Sans, Verdana, sans-serif" font-size="13">"#
+        );
+        let _ = writeln!(
+            s,
+            r#"<rect width="{w}" height="{h}" fill="{}"/>"#,
+            hex(self.background)
+        );
+        for shape in &self.shapes {
+            match shape {
+                Shape::Polyline {
+                    points,
+                    width,
+                    colour,
+                } => {
+                    let pts: Vec<String> = points
+                        .iter()
+                        .map(|p| format!("{:.2},{:.2}", p[0], p[1]))
+                        .collect();
+                    let _ = writeln!(
+                        s,
+                        r#"<polyline fill="none" stroke="{}" stroke-width="{width}" stroke-linecap="round" stroke-linejoin="round" points="{}"/>"#,
+                        hex(*colour),
+                        pts.join(" ")
+                    );
+                }
+                Shape::Rect {
+                    x,
+                    y,
+                    width,
+                    height,
+                    fill,
+                    stroke,
+                } => {
+                    let fill = fill.map_or("none".to_string(), hex);
+                    let stroke = stroke.map_or(String::new(), |(c, sw)| {
+                        format!(r#" stroke="{}" stroke-width="{sw}""#, hex(c))
+                    });
+                    let _ = writeln!(
+                        s,
+                        r#"<rect x="{x:.2}" y="{y:.2}" width="{width:.2}" height="{height:.2}" fill="{fill}"{stroke}/>"#
+                    );
+                }
+                Shape::Text {
+                    x,
+                    y,
+                    text,
+                    anchor,
+                    vertical,
+                    colour,
+                } => {
+                    let anchor = match anchor {
+                        Anchor::Start => "start",
+                        Anchor::Middle => "middle",
+                        Anchor::End => "end",
+                    };
+                    let turn = if *vertical {
+                        format!(r#" transform="rotate(-90 {x:.2} {y:.2})""#)
+                    } else {
+                        String::new()
+                    };
+                    let _ = writeln!(
+                        s,
+                        r#"<text x="{x:.2}" y="{y:.2}" text-anchor="{anchor}" fill="{}"{turn}>{}</text>"#,
+                        hex(*colour),
+                        escape(text)
+                    );
+                }
+            }
+        }
+        s.push_str("</svg>\n");
+        s
+    }
+
+    /// The figure rasterised (anti-aliased, the embedded font).
+    pub fn to_image(&self) -> RgbImage {
+        let mut img = raster::canvas(self.width, self.height, self.background);
+        for shape in &self.shapes {
+            match shape {
+                Shape::Polyline {
+                    points,
+                    width,
+                    colour,
+                } => raster::polyline(&mut img, points, *width, *colour),
+                Shape::Rect {
+                    x,
+                    y,
+                    width,
+                    height,
+                    fill,
+                    stroke,
+                } => {
+                    if let Some(c) = fill {
+                        raster::fill_rect(&mut img, *x, *y, *width, *height, *c);
+                    }
+                    if let Some((c, sw)) = stroke {
+                        let (x1, y1) = (x + width, y + height);
+                        let ring = [[*x, *y], [x1, *y], [x1, y1], [*x, y1], [*x, *y]];
+                        raster::polyline(&mut img, &ring, *sw, *c);
+                    }
+                }
+                Shape::Text {
+                    x,
+                    y,
+                    text,
+                    anchor,
+                    vertical,
+                    colour,
+                } => raster::text(&mut img, *x, *y, text, *anchor, *vertical, *colour),
+            }
+        }
+        img
+    }
+}
+
+/// The centre of the pixel holding `v`, so that one-pixel lines are crisp.
+fn crisp(v: f64) -> f64 {
+    v.floor() + 0.5
+}
+
+/// Precision (y) against recall (x) over the thresholds, one polyline per slack (points where
+/// both are defined), with axes, a grid and a legend.
+pub fn pr_figure(acc: &Accumulator, title: &str) -> Figure {
     let (w, h, l, r, t, b) = (640.0, 480.0, 70.0, 20.0, 40.0, 60.0);
     let (pw, ph) = (w - l - r, h - t - b);
     let x = |v: f64| l + v * pw;
     let y = |v: f64| t + (1.0 - v) * ph;
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="13">"#
-    );
-    let _ = writeln!(s, r#"<rect width="{w}" height="{h}" fill="white"/>"#);
-    let esc = title.replace('&', "&amp;").replace('<', "&lt;");
-    let _ = writeln!(
-        s,
-        r#"<text x="{}" y="24" text-anchor="middle" font-size="15">{esc}</text>"#,
-        w / 2.0
-    );
+    let (black, grey) = ([0; 3], [0xdd; 3]);
+    let mut f = Figure::new(w as u32, h as u32, [255; 3]);
+    f.text(w / 2.0, 24.0, title, Anchor::Middle, black);
     for k in 0..=10 {
         let v = k as f64 / 10.0;
-        let _ = writeln!(
-            s,
-            r##"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="#ddd"/>"##,
+        let (gx, gy) = (crisp(x(v)), crisp(y(v)));
+        f.line([gx, y(0.0)], [gx, y(1.0)], 1.0, grey);
+        f.line([x(0.0), gy], [x(1.0), gy], 1.0, grey);
+        f.text(
             x(v),
-            y(0.0),
-            x(v),
-            y(1.0)
+            y(0.0) + 18.0,
+            &format!("{v:.1}"),
+            Anchor::Middle,
+            black,
         );
-        let _ = writeln!(
-            s,
-            r##"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="#ddd"/>"##,
-            x(0.0),
-            y(v),
-            x(1.0),
-            y(v)
-        );
-        let _ = writeln!(
-            s,
-            r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{v:.1}</text>"#,
-            x(v),
-            y(0.0) + 18.0
-        );
-        let _ = writeln!(
-            s,
-            r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{v:.1}</text>"#,
+        f.text(
             x(0.0) - 6.0,
-            y(v) + 4.0
+            y(v) + 4.0,
+            &format!("{v:.1}"),
+            Anchor::End,
+            black,
         );
     }
-    let _ = writeln!(
-        s,
-        r#"<rect x="{l}" y="{t}" width="{pw}" height="{ph}" fill="none" stroke="black"/>"#
-    );
-    let _ = writeln!(
-        s,
-        r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">recall</text>"#,
-        x(0.5),
-        h - 15.0
-    );
-    let _ = writeln!(
-        s,
-        r#"<text x="18" y="{:.1}" text-anchor="middle" transform="rotate(-90 18 {:.1})">precision</text>"#,
-        y(0.5),
-        y(0.5)
-    );
+    f.shapes.push(Shape::Rect {
+        x: crisp(l),
+        y: crisp(t),
+        width: pw,
+        height: ph,
+        fill: None,
+        stroke: Some((black, 1.0)),
+    });
+    f.text(x(0.5), h - 15.0, "recall", Anchor::Middle, black);
+    f.shapes.push(Shape::Text {
+        x: 22.0,
+        y: y(0.5),
+        text: "precision".into(),
+        anchor: Anchor::Middle,
+        vertical: true,
+        colour: black,
+    });
     for (i, c) in acc.counts.iter().enumerate() {
         let colour = COLOURS[i % COLOURS.len()];
-        let pts: Vec<String> = (0..THRESHOLDS)
+        let pts: Vec<[f64; 2]> = (0..THRESHOLDS)
             .filter_map(|k| Some((c.recall(k)?, c.precision(k)?)))
-            .map(|(rc, pr)| format!("{:.1},{:.1}", x(rc), y(pr)))
+            .map(|(rc, pr)| [x(rc), y(pr)])
             .collect();
         if !pts.is_empty() {
-            let _ = writeln!(
-                s,
-                r#"<polyline fill="none" stroke="{colour}" stroke-width="2" points="{}"/>"#,
-                pts.join(" ")
-            );
+            f.shapes.push(Shape::Polyline {
+                points: pts,
+                width: 2.0,
+                colour,
+            });
         }
         let ly = y(0.3) + 18.0 * i as f64;
-        let _ = writeln!(
-            s,
-            r#"<line x1="{:.1}" y1="{ly:.1}" x2="{:.1}" y2="{ly:.1}" stroke="{colour}" stroke-width="3"/>"#,
-            x(0.04),
-            x(0.10)
-        );
-        let _ = writeln!(
-            s,
-            r#"<text x="{:.1}" y="{:.1}">slack {}</text>"#,
+        f.line([x(0.04), ly], [x(0.10), ly], 3.0, colour);
+        f.text(
             x(0.12),
             ly + 4.0,
-            c.slack
+            &format!("slack {}", c.slack),
+            Anchor::Start,
+            black,
         );
     }
-    s.push_str("</svg>\n");
-    s
+    f
+}
+
+/// [`pr_figure`] as SVG.
+pub fn pr_svg(acc: &Accumulator, title: &str) -> String {
+    pr_figure(acc, title).to_svg()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn acc() -> Accumulator {
+        let mut a = Accumulator::new(&[0.0, 2.0]);
+        let (w, h) = (16, 12);
+        let truth: Vec<bool> = (0..w * h).map(|i| i % w < 8 && i / w > 3).collect();
+        let prob: Vec<f32> = (0..w * h).map(|i| (i % w) as f32 / w as f32).collect();
+        a.add(&prob, &truth, w, h);
+        a
+    }
+
+    #[test]
+    fn the_svg_and_the_png_have_the_same_size_and_shapes() {
+        let f = pr_figure(&acc(), "title");
+        let svg = f.to_svg();
+        assert!(
+            svg.starts_with(r#"<svg xmlns="http://www.w3.org/2000/svg" width="640" height="480""#)
+        );
+        let img = f.to_image();
+        assert_eq!(img.dimensions(), (640, 480));
+        // One polyline element per shape polyline, one text per text.
+        let lines = f
+            .shapes
+            .iter()
+            .filter(|s| matches!(s, Shape::Polyline { .. }))
+            .count();
+        assert_eq!(svg.matches("<polyline").count(), lines);
+        assert!(svg.contains(">precision</text>") && svg.contains("rotate(-90"));
+        // The curves' colours are in the raster.
+        for c in &COLOURS[..2] {
+            assert!(img.pixels().any(|p| p.0 == *c), "{c:?}");
+        }
+    }
+
+    #[test]
+    fn the_svg_escapes_text() {
+        let mut f = Figure::new(10, 10, [255; 3]);
+        f.text(1.0, 1.0, "a<b & \"c\"", Anchor::Start, [0; 3]);
+        assert!(f.to_svg().contains(">a&lt;b &amp; &quot;c&quot;</text>"));
+    }
+
+    #[test]
+    fn grid_lines_are_crisp_one_pixel_lines() {
+        let img = pr_figure(&Accumulator::new(&[0.0]), "").to_image();
+        // The left axis at x = 70: a full-black column, white beside it in the plot.
+        assert_eq!(img.get_pixel(70, 200).0, [0; 3]);
+        assert_eq!(img.get_pixel(71, 200).0, [255; 3]);
+        assert_eq!(img.get_pixel(125, 200).0, [0xdd; 3]);
+    }
 }

@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::metric::{threshold, Accumulator, SlackSummary, THRESHOLDS};
-use crate::{Error, Result};
+use crate::{write_atomic, Error, Result};
 
 /// Which liquid the truth is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -185,7 +185,8 @@ pub struct Summary {
     pub definition: String,
 }
 
-/// Writes `pr.csv`, `pr.svg` (the curves) and `summary.json` into `out`; returns the summary.
+/// Writes `pr.csv`, `pr.svg` and `pr.png` (the curves) and `summary.json` into `out`, each
+/// atomically; returns the summary.
 pub fn write_report(acc: &Accumulator, out: &Path) -> Result<Summary> {
     std::fs::create_dir_all(out).map_err(|source| Error::Io {
         path: out.to_path_buf(),
@@ -209,11 +210,7 @@ pub fn write_report(acc: &Accumulator, out: &Path) -> Result<Summary> {
             );
         }
     }
-    let p = out.join("pr.csv");
-    std::fs::write(&p, csv).map_err(|source| Error::Io {
-        path: p.clone(),
-        source,
-    })?;
+    write_atomic(&out.join("pr.csv"), csv.as_bytes())?;
     let summary = Summary {
         frames: acc.frames,
         slacks: acc.counts.iter().map(|c| c.summary()).collect(),
@@ -223,21 +220,17 @@ pub fn write_report(acc: &Accumulator, out: &Path) -> Result<Summary> {
                      Empty cells (null) are undefined (no predictions or no truth)."
             .into(),
     };
-    let p = out.join("pr.svg");
-    std::fs::write(&p, crate::plot::pr_svg(acc, "precision-recall at slack")).map_err(
-        |source| Error::Io {
-            path: p.clone(),
-            source,
-        },
+    let figure = crate::plot::pr_figure(acc, "precision-recall at slack");
+    write_atomic(&out.join("pr.svg"), figure.to_svg().as_bytes())?;
+    crate::qualitative::write_png(
+        &image::DynamicImage::ImageRgb8(figure.to_image()),
+        &out.join("pr.png"),
     )?;
     let p = out.join("summary.json");
     let text = serde_json::to_string_pretty(&summary).map_err(|e| Error::File {
         path: p.clone(),
         what: e.to_string(),
     })?;
-    std::fs::write(&p, text).map_err(|source| Error::Io {
-        path: p.clone(),
-        source,
-    })?;
+    write_atomic(&p, text.as_bytes())?;
     Ok(summary)
 }

@@ -30,12 +30,30 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         "{report}"
     );
     for r in &rows {
-        assert!(out
+        let eval = out
             .join("eval")
-            .join(format!("{}-{}", r.experiment, r.model))
-            .join("pr.svg")
-            .exists());
+            .join(format!("{}-{}", r.experiment, r.model));
+        assert!(eval.join("pr.svg").exists());
+        let png = image::open(eval.join("pr.png")).unwrap();
+        assert_eq!((png.width(), png.height()), (640, 480));
+        assert!(report.contains(&format!("(eval/{}-{}/pr.png)", r.experiment, r.model)));
+        // The selected frames of the grid (every test sequence has liquid in `tiny`).
+        let index = std::fs::read_to_string(eval.join("selected/index.json")).unwrap();
+        assert!(index.contains("\"frame\""), "{index}");
+        assert!(eval.join("grid.png").exists());
         assert_eq!(r.summary.slacks.len(), 5);
+    }
+    // One grid per experiment: input, labels and a column per network.
+    for (e, nets) in [("e1", 3), ("e3", 3), ("e4", 1)] {
+        let g = image::open(out.join(format!("figures/{e}-grid.png"))).unwrap();
+        let tile = image::open(out.join("eval/e1-cnn/grid.png")).unwrap();
+        // Tiles are 40x32 frames scaled 3 times: 120 wide, 4 pixels apart, 26 of margins.
+        assert_eq!(g.width(), 26 + (2 + nets) * 120 + (1 + nets) * 4, "{e}");
+        assert_eq!(tile.width(), 26 + 3 * 120 + 2 * 4);
+        assert!(
+            report.contains(&format!("(figures/{e}-grid.png)")),
+            "{report}"
+        );
     }
     // Tracking has liquid in the test frames: its F1 is defined.
     assert!(rows
@@ -60,13 +78,20 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
             }
         }
     }
+    // An evaluation whose grid frames are lost is redone too.
     std::fs::remove_dir_all(out.join("eval/e3-cnn")).unwrap();
+    std::fs::remove_file(out.join("eval/e3-lstm/selected/index.json")).unwrap();
     let mut third = Vec::new();
     run(&[Experiment::E3], &preset, &out, &mut |m| {
         third.push(m.to_string())
     })
     .unwrap();
-    assert_eq!(third, ["dataset", "evaluating e3-cnn"], "{third:?}");
+    assert_eq!(
+        third,
+        ["dataset", "evaluating e3-cnn", "evaluating e3-lstm"],
+        "{third:?}"
+    );
+    assert!(out.join("eval/e3-lstm/selected/index.json").exists());
     // An unknown preset is named.
     assert!(ExperimentPreset::named("huge")
         .unwrap_err()

@@ -38,9 +38,33 @@ pub struct Args {
     /// Slack levels in pixels, comma separated.
     #[arg(long, default_value = "0,1,2,4,8", value_delimiter = ',')]
     slack: Vec<f64>,
-    /// Output directory (pr.csv, summary.json).
+    /// With --run/--checkpoint: heatmap videos (input | labels | heatmap) of the first N test
+    /// sequences in id order, N a number or `all` (0: none) [default: 4]. Written as
+    /// videos/<sequence>.mp4 with ffmpeg, else as videos/<sequence>/NNNNNN.png.
+    #[arg(long, value_parser = parse_videos)]
+    videos: Option<Videos>,
+    /// Output directory: pr.csv, pr.svg, pr.png, summary.json; with --run/--checkpoint also
+    /// grid.png, selected/ and videos/.
     #[arg(long)]
     out: PathBuf,
+}
+
+/// How many sequences get a video.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Videos {
+    /// The first this many.
+    First(usize),
+    /// Every test sequence.
+    All,
+}
+
+fn parse_videos(s: &str) -> std::result::Result<Videos, String> {
+    if s == "all" {
+        return Ok(Videos::All);
+    }
+    s.parse()
+        .map(Videos::First)
+        .map_err(|_| format!("{s:?}: expected a number of sequences or `all`"))
 }
 
 pub fn run(a: Args, _quiet: bool) -> Result<()> {
@@ -52,6 +76,9 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
         );
     }
     let t = std::time::Instant::now();
+    if a.predictions.is_some() && a.videos.is_some() {
+        anyhow::bail!("--videos needs --run or --checkpoint with --dataset");
+    }
     let acc = if let Some(pred) = &a.predictions {
         let Some(labels) = &a.labels else {
             anyhow::bail!("--labels is required with --predictions")
@@ -80,15 +107,49 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
         let net = liquids_nets::checkpoint::load(&ckpt, None, None, &dev)
             .with_context(|| format!("loading {}", ckpt.display()))?;
         let split: liquids_data::Experiment = a.split.parse().context("--split")?;
-        let (input, target) = task.io();
-        let per = liquids_eval::network::evaluate_per_sequence(
-            &net, dataset, split, input, target, &a.slack, &dev,
+        let videos = match a.videos.unwrap_or(Videos::First(4)) {
+            Videos::First(n) => Some(n),
+            Videos::All => None,
+        };
+        let title = liquids_eval::qualitative::display_name(net.config().kind);
+        let encoder = liquids_eval::visual::VideoEncoder::default();
+        if videos != Some(0) && !encoder.available() {
+            eprintln!("ffmpeg not found: videos are kept as PNG frames");
+        }
+        let mut q = liquids_eval::qualitative::Qualitative::new(
+            dataset,
+            split,
+            task.io().1,
+            &a.out,
+            liquids_eval::qualitative::QualitativeOptions::new(videos, title),
+            encoder,
+        )
+        .with_context(|| format!("opening {}", dataset.display()))?;
+        let per = liquids_eval::network::evaluate_visiting(
+            &net,
+            dataset,
+            split,
+            task.io(),
+            &a.slack,
+            &dev,
+            &mut |f| q.visit(f),
         )
         .with_context(|| format!("evaluating {} on {}", ckpt.display(), dataset.display()))?;
+        let shown = q
+            .finish()
+            .with_context(|| format!("writing videos and grid.png into {}", a.out.display()))?;
         println!(
             "{}: {} test sequences of {split}",
             ckpt.display(),
             per.len()
+        );
+        for v in &shown.videos {
+            println!("  video {}", v.path().display());
+        }
+        println!(
+            "  grid of {} sequences -> {}",
+            shown.selected.len(),
+            shown.grid.display()
         );
         let mut acc = liquids_eval::Accumulator::new(&a.slack);
         for (_, x) in &per {
@@ -139,4 +200,17 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn videos_take_a_count_or_all_and_name_anything_else() {
+        assert_eq!(parse_videos("0"), Ok(Videos::First(0)));
+        assert_eq!(parse_videos("12"), Ok(Videos::First(12)));
+        assert_eq!(parse_videos("all"), Ok(Videos::All));
+        assert!(parse_videos("some").unwrap_err().contains("\"some\""));
+    }
 }

@@ -17,7 +17,7 @@ pub struct Args {
     /// Print the plan (dataset, networks, schedule) and stop.
     #[arg(long)]
     dry_run: bool,
-    /// Output directory: dataset/, runs/, eval/, REPORT.md.
+    /// Output directory: dataset/, runs/, eval/, figures/, REPORT.md.
     #[arg(long, required_unless_present = "dry_run")]
     out: Option<PathBuf>,
 }
