@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::generate::{sequence_dir, sim_dir};
 use crate::plan::{read_dataset_json, DatasetJson, SequenceEntry};
+use crate::real::{read_real, RealDatasetJson};
 use crate::{Error, Result};
 
 /// One problem found, with the file or directory it is in.
@@ -95,9 +96,30 @@ fn check_sequence(root: &Path, d: &DatasetJson, s: &SequenceEntry) -> Vec<Proble
         );
     }
     let (w, h) = (d.config.width, d.config.height);
-    for k in d.config.frames[0]..d.config.frames[1] {
+    check_frames(
+        &dir,
+        d.config.frames[0]..d.config.frames[1],
+        (w, h),
+        &["rgb", "labels", "depth"],
+        s.liquid,
+        &mut bad,
+    );
+    out
+}
+
+/// Checks frames `frames` of the sequence in `dir`: each of `subs` decodes, at `size`, with
+/// its pixel type, and label values follow the convention (no liquid when `liquid` is false).
+fn check_frames(
+    dir: &Path,
+    frames: std::ops::Range<usize>,
+    (w, h): (u32, u32),
+    subs: &[&str],
+    liquid: bool,
+    bad: &mut dyn FnMut(PathBuf, String),
+) {
+    for k in frames {
         let file = format!("{k:06}.png");
-        for sub in ["rgb", "labels", "depth"] {
+        for sub in subs {
             let p = dir.join(sub).join(&file);
             if !p.exists() {
                 bad(p, "frame missing".into());
@@ -120,7 +142,7 @@ fn check_sequence(root: &Path, d: &DatasetJson, s: &SequenceEntry) -> Vec<Proble
                     ),
                 );
             }
-            let kind_ok = match sub {
+            let kind_ok = match *sub {
                 "rgb" => matches!(img, image::DynamicImage::ImageRgb8(_)),
                 "labels" => matches!(img, image::DynamicImage::ImageRgba8(_)),
                 _ => matches!(img, image::DynamicImage::ImageLuma16(_)),
@@ -133,7 +155,7 @@ fn check_sequence(root: &Path, d: &DatasetJson, s: &SequenceEntry) -> Vec<Proble
                 let odd = l.pixels().find(|px| {
                     px.0[..3].iter().any(|&v| v != 0 && v != 255)
                         || ![0, 85, 170, 255].contains(&px.0[3])
-                        || (!s.liquid && (px.0[2] != 0 || px.0[3] == 255))
+                        || (!liquid && (px.0[2] != 0 || px.0[3] == 255))
                         // The visible object is among those present.
                         || (px.0[3] == 85 && px.0[0] != 255)
                         || (px.0[3] == 170 && px.0[1] != 255)
@@ -145,7 +167,45 @@ fn check_sequence(root: &Path, d: &DatasetJson, s: &SequenceEntry) -> Vec<Proble
             }
         }
     }
-    out
+}
+
+/// Checks every recording of the real dataset at `root`: its `meta.json` and every colour
+/// and label frame.
+pub fn verify_real(root: &Path) -> Result<(RealDatasetJson, Vec<Problem>)> {
+    let d = read_real(root)?.ok_or_else(|| Error::Format {
+        path: root.join("dataset.json"),
+        what: "missing".into(),
+    })?;
+    let per: Vec<Vec<Problem>> = d
+        .recordings
+        .par_iter()
+        .map(|r| {
+            let dir = sequence_dir(root, &r.id);
+            let mut out = Vec::new();
+            let mut bad = |path: PathBuf, what: String| {
+                out.push(Problem {
+                    path,
+                    what,
+                    sequence: Some(r.id.clone()),
+                    sim: None,
+                })
+            };
+            if !dir.join("meta.json").exists() {
+                bad(dir.join("meta.json"), "recording missing or incomplete".into());
+                return out;
+            }
+            check_frames(
+                &dir,
+                0..r.frames,
+                (r.width, r.height),
+                &["rgb", "labels"],
+                r.liquid,
+                &mut bad,
+            );
+            out
+        })
+        .collect();
+    Ok((d, per.into_iter().flatten().collect()))
 }
 
 /// Removes the broken sequences and simulations found by [`verify`] so that [`generate`]

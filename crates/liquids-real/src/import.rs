@@ -255,7 +255,8 @@ fn pair(n_rgb: usize, n_th: usize, fps: [f64; 2], offset: i64) -> Vec<Option<usi
         .collect()
 }
 
-/// Imports the recording `rgb` + `thermal` with `calib` into the real dataset `root`.
+/// Imports the recording `rgb` + `thermal` with `calib` into the real dataset `root`
+/// (created if absent). On an error nothing of this recording is left behind.
 pub fn import(
     rgb: &Path,
     thermal: &Path,
@@ -264,7 +265,6 @@ pub fn import(
     cfg: &ImportConfig,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<ImportReport> {
-    let start = Instant::now();
     if !liquids_data::plan::is_safe_name(&cfg.id) || cfg.id.starts_with('.') {
         return Err(Error::BadValue {
             name: "id",
@@ -272,6 +272,24 @@ pub fn import(
             why: "must be a plain directory name".into(),
         });
     }
+    let tmp = root.join("sequences").join(format!(".{}.partial", cfg.id));
+    let r = import_into(rgb, thermal, calib_path, root, &tmp, cfg, progress);
+    if r.is_err() && tmp.exists() {
+        let _ = std::fs::remove_dir_all(&tmp);
+    }
+    r
+}
+
+fn import_into(
+    rgb: &Path,
+    thermal: &Path,
+    calib_path: &Path,
+    root: &Path,
+    tmp: &Path,
+    cfg: &ImportConfig,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<ImportReport> {
+    let start = Instant::now();
     let calib = Calibration::read(calib_path)?;
     // The dataset: a real one or none yet.
     let mut ds = match std::fs::metadata(root.join("dataset.json")) {
@@ -291,9 +309,8 @@ pub fn import(
             what: "this recording is already imported (pass --replace to import it again)".into(),
         });
     }
-    let tmp = root.join("sequences").join(format!(".{}.partial", cfg.id));
     if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(io_err(&tmp))?;
+        std::fs::remove_dir_all(tmp).map_err(io_err(tmp))?;
     }
     for d in ["rgb", "labels"] {
         let p = tmp.join(d);
@@ -520,7 +537,7 @@ pub fn import(
     if seq_dir.exists() {
         std::fs::remove_dir_all(&seq_dir).map_err(io_err(&seq_dir))?;
     }
-    std::fs::rename(&tmp, &seq_dir).map_err(io_err(&seq_dir))?;
+    std::fs::rename(tmp, &seq_dir).map_err(io_err(&seq_dir))?;
     let part = Some(cfg.part);
     ds.upsert(Recording {
         id: cfg.id.clone(),

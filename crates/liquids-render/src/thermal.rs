@@ -435,7 +435,8 @@ mod tests {
         };
         let t = cfg.camera(&rgb);
         assert!((t.eye - rgb.eye - 0.04 * rgb.right).length() < 1e-6);
-        assert_eq!((t.forward, t.width, t.vfov_deg), (rgb.forward, 320, 40.0));
+        assert!((t.forward - rgb.forward).length() < 1e-6);
+        assert_eq!((t.width, t.vfov_deg), (320, 40.0));
         let rolled = ThermalConfig {
             rotation_deg: [0.0, 0.0, 90.0],
             ..cfg

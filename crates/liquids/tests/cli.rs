@@ -371,3 +371,96 @@ fn shard_processes_and_a_killed_run_give_the_same_dataset() {
         );
     }
 }
+
+#[test]
+fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
+    let d = tempfile::tempdir().unwrap();
+    let sim = d.path().join("sim");
+    let o = liquids(
+        &[
+            "simulate", "--preset", "quick", "--spacing", "0.008", "--seconds", "1", "--fill",
+            "0.9", "--trajectory", "fast", "--out", sim.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rig = d.path().join("rig");
+    let o = liquids(
+        &[
+            "real", "rig", "--sim", sim.to_str().unwrap(), "--frames", "20..26", "--size",
+            "256x192", "--thermal-size", "200x150", "--out", rig.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("IoU with the exact visible liquid"), "{out}");
+    // Calibrate and import again by hand, this time as training data.
+    let seq = rig.join("render");
+    let cal = d.path().join("calib.json");
+    let o = liquids(
+        &[
+            "real", "calibrate", "--rgb", seq.join("calibration/rgb.png").to_str().unwrap(),
+            "--thermal", seq.join("calibration/thermal.png").to_str().unwrap(), "--out",
+            cal.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("RMS reprojection error"));
+    let ds = d.path().join("real");
+    let o = liquids(
+        &[
+            "real", "import", "--rgb", seq.join("rgb").to_str().unwrap(), "--thermal",
+            seq.join("thermal").to_str().unwrap(), "--calibration", cal.to_str().unwrap(),
+            "--id", "pour1", "--part", "train", "--out", ds.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = liquids(&["dataset", "verify", ds.to_str().unwrap()], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // Fine-tune an LSTM-CNN on it, then predict the side-by-side video of the sequence.
+    let run = d.path().join("run");
+    let o = liquids(
+        &[
+            "train", "--model", "lstm", "--task", "detection", "--dataset", ds.to_str().unwrap(),
+            "--split", "e1", "--iterations", "2", "--unroll", "3", "--batch", "1", "--out",
+            run.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let pred = d.path().join("pred");
+    let o = liquids(
+        &[
+            "predict", "--checkpoint", run.to_str().unwrap(), "--input",
+            ds.join("sequences/pour1").to_str().unwrap(), "--video", "--out",
+            pred.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(pred.join("000005.png").exists() && pred.join("overlays/000005.png").exists());
+    let mp4 = pred.join("side_by_side.mp4");
+    let frames = pred.join("side_by_side");
+    assert!(mp4.exists() || frames.join("000000.png").exists());
+    if frames.exists() {
+        let f = image::open(frames.join("000000.png")).unwrap();
+        assert_eq!((f.width(), f.height()), (3 * 256, 192));
+    }
+    // A mismatched calibration is refused naming the file.
+    let small = d.path().join("small");
+    std::fs::create_dir_all(&small).unwrap();
+    image::RgbImage::new(10, 8).save(small.join("000000.png")).unwrap();
+    let o = liquids(
+        &[
+            "real", "import", "--rgb", small.to_str().unwrap(), "--thermal",
+            seq.join("thermal").to_str().unwrap(), "--calibration", cal.to_str().unwrap(),
+            "--trim", "--out", ds.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("000000.png") && stderr(&o).contains("calibration"), "{}", stderr(&o));
+}

@@ -35,6 +35,28 @@ enum Command {
 pub fn run(a: Args, quiet: bool) -> Result<()> {
     match a.command {
         Command::Verify { dataset, repair } => {
+            let real = liquids_data::Dataset::open(&dataset)
+                .is_ok_and(|d| d.synthetic().is_none());
+            if real {
+                let (d, problems) = verify::verify_real(&dataset)
+                    .with_context(|| format!("verifying {}", dataset.display()))?;
+                for p in &problems {
+                    println!("{}: {}", p.path.display(), p.what);
+                }
+                if !problems.is_empty() {
+                    bail!(
+                        "{} problems in {} (real recordings cannot be repaired: import them again with --replace)",
+                        problems.len(),
+                        dataset.display()
+                    );
+                }
+                println!(
+                    "{}: {} real recordings verified, no problems",
+                    dataset.display(),
+                    d.recordings.len()
+                );
+                return Ok(());
+            }
             let (d, problems) = verify::verify(&dataset)
                 .with_context(|| format!("verifying {}", dataset.display()))?;
             for p in &problems {

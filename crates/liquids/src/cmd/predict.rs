@@ -6,6 +6,7 @@ use anyhow::{bail, Context, Result};
 use burn::tensor::Tensor;
 use clap::Parser;
 use liquids_nets::inference::{image_tensor, LstmStream, MfStream};
+use liquids_eval::visual;
 use liquids_nets::{checkpoint, npy, ModelKind, Net};
 
 #[derive(Parser)]
@@ -16,9 +17,18 @@ pub struct Args {
     /// The network kind, needed only for PyTorch files without our metadata.
     #[arg(long)]
     model: Option<String>,
-    /// An image, a folder of frames (in name order), or a video (decoded by ffmpeg).
+    /// An image, a folder of frames (in name order), a video (decoded by ffmpeg), or a
+    /// sequence directory of a dataset (its rgb/ frames, with its labels/ shown beside).
     #[arg(long)]
     input: PathBuf,
+    /// Also write the side-by-side video of the paper's figure 7: input | labels (for a
+    /// sequence directory) | liquid heatmap, as OUT/side_by_side.mp4 (PNG frames in
+    /// OUT/side_by_side/ without ffmpeg).
+    #[arg(long)]
+    video: bool,
+    /// Frame rate of the video.
+    #[arg(long, default_value_t = 30)]
+    fps: u32,
     /// Also write the raw logits as NumPy .npy files.
     #[arg(long)]
     npy: bool,
@@ -26,7 +36,7 @@ pub struct Args {
     #[arg(long, default_value = "flex")]
     device: String,
     /// Output directory: a liquid-probability PNG per input frame, named after it (and .npy
-    /// logits); video frames are numbered NNNNNN.
+    /// logits), and the heatmap over the input in overlays/; video frames are numbered NNNNNN.
     #[arg(long)]
     out: PathBuf,
 }
@@ -102,7 +112,25 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
         );
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let frames = frames_of(&a.input, &a.out.join(".frames"))?;
+    // A dataset sequence: its colour frames, and its labels for the side-by-side video.
+    let (source, labels) = if a.input.join("rgb").is_dir() {
+        (a.input.join("rgb"), Some(a.input.join("labels")))
+    } else {
+        (a.input.clone(), None)
+    };
+    let frames = frames_of(&source, &a.out.join(".frames"))?;
+    let overlays = a.out.join("overlays");
+    std::fs::create_dir_all(&overlays)
+        .with_context(|| format!("creating {}", overlays.display()))?;
+    let video_frames = a.out.join(".side_by_side.frames");
+    if a.video {
+        if video_frames.exists() {
+            std::fs::remove_dir_all(&video_frames)
+                .with_context(|| format!("removing {}", video_frames.display()))?;
+        }
+        std::fs::create_dir_all(&video_frames)
+            .with_context(|| format!("creating {}", video_frames.display()))?;
+    }
     let mut lstm = match &net {
         Net::Lstm(m) => Some(LstmStream::new(m)),
         _ => None,
@@ -129,9 +157,10 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
             .to_data()
             .try_to_vec::<f32>()
             .context("reading logits")?;
-        let prob: Vec<u8> = (0..n)
-            .map(|i| (255.0 / (1.0 + (l[i] - l[n + i]).exp())).round() as u8)
+        let p: Vec<f32> = (0..n)
+            .map(|i| 1.0 / (1.0 + (l[i] - l[n + i]).exp()))
             .collect();
+        let prob: Vec<u8> = p.iter().map(|v| (255.0 * v).round() as u8).collect();
         let name = f
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
@@ -140,11 +169,37 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
             .context("probability image")?
             .save(a.out.join(format!("{name}.png")))
             .context("writing probability map")?;
+        let heat = visual::heatmap_overlay(&img, &p);
+        visual::save_png(&heat, &overlays.join(format!("{name}.png")))?;
+        if a.video {
+            let mut panels = vec![img.clone()];
+            if let Some(dir) = &labels {
+                let lp = dir.join(format!("{name}.png"));
+                let lab = image::open(&lp)
+                    .with_context(|| format!("reading the labels {}", lp.display()))?
+                    .to_rgba8();
+                if lab.dimensions() != img.dimensions() {
+                    bail!("{}: {:?}, its frame is {w}x{h}", lp.display(), lab.dimensions());
+                }
+                let mask: Vec<bool> = lab.pixels().map(|p| p.0[2] == 255).collect();
+                panels.push(visual::mask_overlay(&img, &mask, visual::TRUTH_COLOUR));
+            }
+            panels.push(heat);
+            visual::save_png(
+                &visual::side_by_side(&panels),
+                &video_frames.join(format!("{k:06}.png")),
+            )?;
+        }
         if a.npy {
             npy::write(&a.out.join(format!("{name}.npy")), &[1, 2, h, w], &l)?;
         }
     }
     let _ = std::fs::remove_dir_all(a.out.join(".frames"));
+    if a.video {
+        let v = visual::encode_video(&video_frames, a.fps, &a.out.join("side_by_side.mp4"))
+            .context("writing the side-by-side video")?;
+        println!("side-by-side video: {}", v.path().display());
+    }
     println!(
         "{}: {} frames through the {} network into {}",
         a.input.display(),
