@@ -140,122 +140,113 @@ fn conv(cin: usize, cout: usize, k: usize, device: &Device) -> Conv2d {
 /// Max-pool with kernel `k`, stride `s`, padding `k / 2` (padded with -inf), then ReLU,
 /// exactly as PyTorch's `relu(max_pool2d(x, k, s, k // 2))`.
 ///
-/// The `k x k` maximum is separable, and a 1-D running maximum over `k` takes
-/// `ceil(log2 k) + 1` element-wise maxima of shifted views (windows of 1, 2, 4, ... then two
-/// overlapping ones), so the whole pool costs a few passes over the map whatever `k`
-/// (17x17: 10 passes instead of 289 comparisons per output).
+/// Inference (a tensor that carries no gradient, on the CPU `flex` device) takes our direct
+/// kernel [`pool_relu_cpu`]: burn flex's pool took 70-85 ms per call at the paper's sizes, ours
+/// a few. Training and other devices take the library's pool, whose backward (through the
+/// indices of the maxima) is the fastest we measured.
 pub fn pool_relu(x: Tensor<4>, k: usize, s: usize) -> Tensor<4> {
-    relu(max_1d(max_1d(x, 2, k, s), 3, k, s))
+    if !x.is_tracked() && x.device().without_autodiff() == Device::flex() {
+        return pool_relu_cpu(x, k, s);
+    }
+    library_pool_relu(x, k, s)
 }
 
-/// [`max_1d`] for stride 2 and odd `k`: the padded axis is split into its even and odd
-/// entries first (half the size each), and output `i` is the maximum of even entries
-/// `i..=i + k/2` and odd entries `i..i + k/2`, so every maximum runs on half-size maps.
-fn max_1d_stride2(x: Tensor<4>, dim: usize, k: usize) -> Tensor<4> {
-    let p = k / 2;
-    let dims = x.dims();
-    let device = x.device();
-    let n = dims[dim];
-    let count = (n + 2 * p - k) / 2 + 1;
-    let len = n + 2 * p;
-    let total = 2 * (count + p); // even entries 0..count+p, odd entries 0..count+p
-    let mut front = dims;
-    front[dim] = p;
-    let mut back = dims;
-    back[dim] = total - len + p;
-    let padded = Tensor::cat(
-        vec![
-            Tensor::full(front, f32::NEG_INFINITY, &device),
-            x,
-            Tensor::full(back, f32::NEG_INFINITY, &device),
-        ],
-        dim,
-    );
-    let d = padded.dims();
-    let half = total / 2;
-    let (split, keep): ([usize; 5], [usize; 4]) = if dim == 2 {
-        ([d[0], d[1], half, 2, d[3]], [d[0], d[1], half, d[3]])
-    } else {
-        ([d[0], d[1], d[2], half, 2], [d[0], d[1], d[2], half])
-    };
-    let pairs = padded.reshape(split);
-    let even = pairs.clone().narrow(dim + 1, 0, 1).reshape(keep);
-    let odd = pairs.narrow(dim + 1, 1, 1).reshape(keep);
-    let mut m = even.clone().narrow(dim, 0, count);
-    for j in 1..=p {
-        m = m.max_pair(even.clone().narrow(dim, j, count));
-    }
-    for j in 0..p {
-        m = m.max_pair(odd.clone().narrow(dim, j, count));
-    }
-    m
+fn library_pool_relu(x: Tensor<4>, k: usize, s: usize) -> Tensor<4> {
+    relu(burn::tensor::module::max_pool2d(
+        x,
+        burn::tensor::ops::MaxPoolOptions::new([k, k])
+            .with_stride([s, s])
+            .with_padding([k / 2, k / 2]),
+    ))
 }
 
-/// Running maximum over windows of `k` along `dim`, padded by `k / 2` with -inf on both
-/// sides, taking every `s`-th window (PyTorch's output length `(n + 2p - k) / s + 1`).
-fn max_1d(x: Tensor<4>, dim: usize, k: usize, s: usize) -> Tensor<4> {
-    if k == 1 && s == 1 {
-        return x;
-    }
-    if s == 2 && k % 2 == 1 {
-        return max_1d_stride2(x, dim, k);
-    }
+/// Windowed maxima of `src` (length `n`, stride `step` between entries) over windows of `k`
+/// padded by `k / 2` with -inf, every `s`-th window, into `dst` (stride `dst_step`). Windows
+/// of more than 8 use van Herk / Gil-Werman's prefix and suffix maxima (3 comparisons per
+/// entry whatever `k`).
+#[allow(clippy::too_many_arguments)]
+fn window_max(
+    src: &[f32],
+    n: usize,
+    step: usize,
+    k: usize,
+    s: usize,
+    dst: &mut [f32],
+    dst_step: usize,
+    scratch: &mut Vec<f32>,
+) {
     let p = k / 2;
-    let dims = x.dims();
-    let device = x.device();
-    let n = dims[dim];
-    let mut pad_shape = dims;
-    pad_shape[dim] = p;
-    let padded = if p > 0 {
-        let pad = Tensor::<4>::full(pad_shape, f32::NEG_INFINITY, &device);
-        Tensor::cat(vec![pad.clone(), x, pad], dim)
-    } else {
-        x
+    let count = (n + 2 * p - k) / s + 1;
+    let at = |i: isize| {
+        if i < 0 || i as usize >= n {
+            f32::NEG_INFINITY
+        } else {
+            src[i as usize * step]
+        }
     };
+    if k <= 8 {
+        for o in 0..count {
+            let a = (o * s) as isize - p as isize;
+            let mut m = f32::NEG_INFINITY;
+            for j in 0..k as isize {
+                m = m.max(at(a + j));
+            }
+            dst[o * dst_step] = m;
+        }
+        return;
+    }
+    // Padded sequence of length len = n + 2p, in blocks of k: g = prefix maxima within each
+    // block, h = suffix maxima; the window [a, a + k) is max(h[a], g[a + k - 1]).
     let len = n + 2 * p;
-    // m holds the maxima of windows of `w` starting at 0..len-w+1.
-    let (mut m, mut w) = (padded, 1usize);
-    while 2 * w <= k {
-        let l = len - w + 1;
-        m = m
-            .clone()
-            .narrow(dim, 0, l - w)
-            .max_pair(m.narrow(dim, w, l - w));
-        w *= 2;
+    let blocks = len.div_ceil(k) * k;
+    scratch.clear();
+    scratch.resize(2 * blocks, f32::NEG_INFINITY);
+    let (g, h) = scratch.split_at_mut(blocks);
+    for i in 0..blocks {
+        let v = at(i as isize - p as isize);
+        g[i] = if i % k == 0 { v } else { g[i - 1].max(v) };
     }
-    if w < k {
-        // Two windows of `w` at offsets 0 and k - w cover a window of k.
-        let l = len - w + 1;
-        let out = l - (k - w);
-        m = m
-            .clone()
-            .narrow(dim, 0, out)
-            .max_pair(m.narrow(dim, k - w, out));
+    for i in (0..blocks).rev() {
+        let v = at(i as isize - p as isize);
+        h[i] = if i % k == k - 1 || i + 1 == blocks { v } else { h[i + 1].max(v) };
     }
-    if s == 1 {
-        return m;
+    for o in 0..count {
+        let a = o * s;
+        dst[o * dst_step] = h[a].max(g[a + k - 1]);
     }
-    // Every s-th window: view the axis as [count, s] and keep the first of each pair.
-    let count = (len - k) / s + 1;
-    let have = len - k + 1;
-    let m = if have >= s * count {
-        m.narrow(dim, 0, s * count)
-    } else {
-        let mut fill = m.dims();
-        fill[dim] = s * count - have;
-        Tensor::cat(vec![m, Tensor::full(fill, f32::NEG_INFINITY, &device)], dim)
+}
+
+/// [`pool_relu`] as a direct CPU kernel on the tensor's values (no gradient): per plane, the
+/// windowed maxima along the width, then along the height, then the ReLU.
+fn pool_relu_cpu(x: Tensor<4>, k: usize, s: usize) -> Tensor<4> {
+    use rayon::prelude::*;
+    let [n, c, h, w] = x.dims();
+    let device = x.device();
+    let v: Vec<f32> = match x.clone().into_data().try_into_vec::<f32>() {
+        Ok(v) => v,
+        // Not f32: the library's pool.
+        Err(_) => return library_pool_relu(x, k, s),
     };
-    let d = m.dims();
-    let mut split = [d[0], d[1], d[2], d[3], 1];
-    let mut keep = d;
-    keep[dim] = count;
-    if dim == 2 {
-        split = [d[0], d[1], count, s, d[3]];
-    } else {
-        split[3] = count;
-        split[4] = s;
-    }
-    m.reshape(split).narrow(dim + 1, 0, 1).reshape(keep)
+    let p = k / 2;
+    let (oh, ow) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
+    let mut out = vec![0f32; n * c * oh * ow];
+    out.par_chunks_mut(oh * ow)
+        .zip(v.par_chunks(h * w))
+        .for_each_init(
+            || (vec![0f32; h * ow], Vec::new()),
+            |(rows, scratch), (dst, plane)| {
+                for y in 0..h {
+                    window_max(&plane[y * w..], w, 1, k, s, &mut rows[y * ow..], 1, scratch);
+                }
+                for x in 0..ow {
+                    window_max(&rows[x..], h, ow, k, s, &mut dst[x..], ow, scratch);
+                }
+                for d in dst.iter_mut() {
+                    *d = d.max(0.0);
+                }
+            },
+        );
+    Tensor::from_data(burn::tensor::TensorData::new(out, [n, c, oh, ow]), &device)
 }
 
 /// conv -> max-pool (same kernel; stride 2 for the first two, else 1) -> ReLU, per layer.
@@ -546,7 +537,21 @@ mod tests {
     use burn::tensor::Distribution;
 
     #[test]
-    fn the_separable_pool_equals_the_library_pool() {
+    fn the_pool_passes_gradients_when_training() {
+        let dev = Device::flex().autodiff();
+        let w = Tensor::<4>::random([1, 2, 9, 11], Distribution::Normal(0.0, 1.0), &dev)
+            .require_grad();
+        let y = pool_relu(w.clone() * 2.0, 5, 2);
+        assert!(y.is_tracked());
+        let g = y.sum().backward();
+        let gw = w.grad(&g).expect("a gradient reaches the pool's input");
+        let v = gw.to_data().try_to_vec::<f32>().unwrap();
+        // One 2 per maximum that is positive, 0 elsewhere.
+        assert!(v.iter().any(|&x| x == 2.0) && v.iter().all(|&x| x == 0.0 || x >= 2.0));
+    }
+
+    #[test]
+    fn the_direct_pool_equals_the_library_pool() {
         let dev = Device::flex();
         for (k, s, h, w) in [
             (5, 2, 21, 30),
@@ -554,6 +559,9 @@ mod tests {
             (17, 1, 12, 9),
             (17, 1, 30, 40),
             (5, 2, 4, 5),
+            (17, 1, 5, 3),
+            (9, 2, 19, 23),
+            (5, 2, 1, 1),
         ] {
             let x = Tensor::<4>::random([2, 3, h, w], Distribution::Normal(0.0, 1.0), &dev);
             let want = relu(max_pool2d(

@@ -170,7 +170,8 @@ impl From<Otsu> for OtsuReport {
 /// A recording's frames and rate.
 struct Frames {
     files: Vec<PathBuf>,
-    fps: f64,
+    /// Given, or the video's; `None` for a folder without one.
+    fps: Option<f64>,
     /// Whether the files are our own scratch copies (decoded from a video), to be moved.
     scratch: bool,
 }
@@ -179,7 +180,7 @@ fn open_frames(src: &Path, decode_into: &Path, gray16: bool, fps: Option<f64>) -
     if src.is_dir() {
         return Ok(Frames {
             files: list_frames(src)?,
-            fps: fps.unwrap_or(30.0),
+            fps,
             scratch: false,
         });
     }
@@ -197,7 +198,7 @@ fn open_frames(src: &Path, decode_into: &Path, gray16: bool, fps: Option<f64>) -
     }
     let files = decode_video(src, decode_into, gray16)?;
     Ok(Frames {
-        fps: fps.or_else(|| video_fps(src)).unwrap_or(30.0),
+        fps: fps.or_else(|| video_fps(src)),
         files,
         scratch: true,
     })
@@ -316,9 +317,15 @@ fn import_into(
         let p = tmp.join(d);
         std::fs::create_dir_all(&p).map_err(io_err(&p))?;
     }
-    let rf = open_frames(rgb, &tmp.join(".rgb"), false, cfg.rgb_fps)?;
-    let tf = open_frames(thermal, &tmp.join(".thermal"), true, cfg.thermal_fps.or(Some(rf.fps)))?;
-    let fps = [rf.fps, cfg.thermal_fps.unwrap_or(tf.fps)];
+    // Both recordings decode at once (ffmpeg for videos).
+    let (rf, tf) = rayon::join(
+        || open_frames(rgb, &tmp.join(".rgb"), false, cfg.rgb_fps),
+        || open_frames(thermal, &tmp.join(".thermal"), true, cfg.thermal_fps),
+    );
+    let (rf, tf) = (rf?, tf?);
+    // Folders run at 30 frames/s, thermal ones at the RGB rate, unless told otherwise.
+    let rgb_fps = rf.fps.unwrap_or(30.0);
+    let fps = [rgb_fps, tf.fps.unwrap_or(rgb_fps)];
     if (fps[0] - fps[1]).abs() > 1e-6 * fps[0] && !cfg.resample {
         return Err(Error::File {
             path: thermal.to_path_buf(),

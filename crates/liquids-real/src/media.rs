@@ -120,7 +120,7 @@ pub fn decode_video(path: &Path, dir: &Path, gray16: bool) -> Result<Vec<PathBuf
     let o = Command::new("ffmpeg")
         .args(["-v", "error", "-nostdin", "-y", "-i"])
         .arg(path)
-        .args(["-start_number", "0", "-pix_fmt"])
+        .args(["-start_number", "0", "-compression_level", "1", "-pix_fmt"])
         .arg(if gray16 { "gray16be" } else { "rgb24" })
         .arg(dir.join("%06d.png"))
         .output()
