@@ -140,15 +140,126 @@ fn conv(cin: usize, cout: usize, k: usize, device: &Device) -> Conv2d {
 /// Max-pool with kernel `k`, stride `s`, padding `k / 2` (padded with -inf), then ReLU,
 /// exactly as PyTorch's `relu(max_pool2d(x, k, s, k // 2))`.
 ///
-/// Inference (a tensor that carries no gradient, on the CPU `flex` device) takes our direct
-/// kernel [`pool_relu_cpu`]: burn flex's pool took 70-85 ms per call at the paper's sizes, ours
-/// a few. Training and other devices take the library's pool, whose backward (through the
-/// indices of the maxima) is the fastest we measured.
+/// On the CPU (`flex`) device, inference (a tensor that carries no gradient) takes our direct
+/// kernel [`pool_relu_cpu`] (burn flex's pool took 70-85 ms per call at the paper's sizes, ours
+/// a few), and training our kernel's argmax positions with `gather` ([`pool_relu_gather`]).
+/// Other devices take the library's pool.
 pub fn pool_relu(x: Tensor<4>, k: usize, s: usize) -> Tensor<4> {
-    if !x.is_tracked() && x.device().without_autodiff() == Device::flex() {
-        return pool_relu_cpu(x, k, s);
+    if x.device().without_autodiff() == Device::flex() {
+        if !x.is_tracked() {
+            return pool_relu_cpu(x, k, s);
+        }
+        return pool_relu_gather(x, k, s);
     }
     library_pool_relu(x, k, s)
+}
+
+/// The same pool for training on the CPU: the positions of the maxima found by our kernel
+/// ([`pool_argmax`], first position on ties), then the values taken from the input by
+/// `gather`, whose backward sends each output's gradient to its maximum.
+fn pool_relu_gather(x: Tensor<4>, k: usize, s: usize) -> Tensor<4> {
+    let [n, c, h, w] = x.dims();
+    let device = x.device();
+    let Ok(v) = x.clone().into_data().try_into_vec::<f32>() else {
+        return library_pool_relu(x, k, s);
+    };
+    let (oh, ow, idx) = pool_argmax(&v, [n, c, h, w], k, s);
+    let idx = Tensor::<2, burn::tensor::Int>::from_data(
+        burn::tensor::TensorData::new(idx, [n * c, oh * ow]),
+        &device,
+    );
+    relu(x.reshape([n * c, h * w]).gather(1, idx).reshape([n, c, oh, ow]))
+}
+
+/// Windowed (value, position) maxima over `k` padded by `k / 2`, every `s`-th window, of the
+/// `n` entries `val(0..n)`: first position on ties. Naive for `k <= 8`, else van Herk /
+/// Gil-Werman with positions.
+fn window_argmax(
+    n: usize,
+    k: usize,
+    s: usize,
+    val: impl Fn(usize) -> f32,
+    out: &mut [(f32, u32)],
+    scratch: &mut Vec<(f32, u32)>,
+) {
+    let p = k / 2;
+    let count = (n + 2 * p - k) / s + 1;
+    let at = |i: isize| {
+        if i < 0 || i as usize >= n {
+            (f32::NEG_INFINITY, u32::MAX)
+        } else {
+            (val(i as usize), i as u32)
+        }
+    };
+    if k <= 8 {
+        for (o, dst) in out.iter_mut().enumerate().take(count) {
+            let a = (o * s) as isize - p as isize;
+            let mut m = (f32::NEG_INFINITY, u32::MAX);
+            for j in 0..k as isize {
+                let e = at(a + j);
+                if e.0 > m.0 || m.1 == u32::MAX && e.1 != u32::MAX {
+                    m = e;
+                }
+            }
+            *dst = m;
+        }
+        return;
+    }
+    let len = n + 2 * p;
+    let blocks = len.div_ceil(k) * k;
+    scratch.clear();
+    scratch.resize(2 * blocks, (f32::NEG_INFINITY, u32::MAX));
+    let (g, h) = scratch.split_at_mut(blocks);
+    // Later entries replace only when strictly larger (g) / earlier ones win ties (h).
+    for i in 0..blocks {
+        let e = at(i as isize - p as isize);
+        g[i] = if i % k == 0 || e.0 > g[i - 1].0 || g[i - 1].1 == u32::MAX && e.1 != u32::MAX {
+            e
+        } else {
+            g[i - 1]
+        };
+    }
+    for i in (0..blocks).rev() {
+        let e = at(i as isize - p as isize);
+        h[i] = if i % k == k - 1 || e.0 >= h[i + 1].0 && e.1 != u32::MAX || h[i + 1].1 == u32::MAX {
+            e
+        } else {
+            h[i + 1]
+        };
+    }
+    for (o, dst) in out.iter_mut().enumerate().take(count) {
+        let a = o * s;
+        let (l, r) = (h[a], g[a + k - 1]);
+        *dst = if l.1 != u32::MAX && (l.0 >= r.0 || r.1 == u32::MAX) { l } else { r };
+    }
+}
+
+/// Per plane of the `[n, c, h, w]` values `v`, the flat position (`y * w + x`) of the maximum
+/// of every pooling window: `(out height, out width, positions)` (plane-major).
+fn pool_argmax(v: &[f32], [n, c, h, w]: [usize; 4], k: usize, s: usize) -> (usize, usize, Vec<i64>) {
+    use rayon::prelude::*;
+    let p = k / 2;
+    let (oh, ow) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
+    let mut idx = vec![0i64; n * c * oh * ow];
+    idx.par_chunks_mut(oh * ow)
+        .zip(v.par_chunks(h * w))
+        .for_each_init(
+            || (vec![(0f32, 0u32); h * ow], vec![(0f32, 0u32); oh], Vec::new()),
+            |(rows, col, scratch), (dst, plane)| {
+                for y in 0..h {
+                    let row = &plane[y * w..(y + 1) * w];
+                    window_argmax(w, k, s, |i| row[i], &mut rows[y * ow..(y + 1) * ow], scratch);
+                }
+                for x in 0..ow {
+                    window_argmax(h, k, s, |i| rows[i * ow + x].0, col, scratch);
+                    for (y, e) in col.iter().enumerate() {
+                        let r = e.1 as usize;
+                        dst[y * ow + x] = (r * w + rows[r * ow + x].1 as usize) as i64;
+                    }
+                }
+            },
+        );
+    (oh, ow, idx)
 }
 
 fn library_pool_relu(x: Tensor<4>, k: usize, s: usize) -> Tensor<4> {
@@ -535,6 +646,32 @@ mod tests {
     use burn::tensor::module::max_pool2d;
     use burn::tensor::ops::MaxPoolOptions;
     use burn::tensor::Distribution;
+
+    #[test]
+    fn the_training_pool_gives_the_library_pools_values_and_gradients() {
+        let dev = Device::flex().autodiff();
+        for (k, s, h, w) in [(5, 2, 21, 30), (5, 1, 9, 11), (17, 1, 12, 9), (17, 1, 30, 40), (9, 2, 19, 23), (5, 2, 1, 1)] {
+            let x0 = Tensor::<4>::random([2, 3, h, w], Distribution::Normal(0.0, 1.0), &dev);
+            let (xa, xb) = (x0.clone().require_grad(), x0.require_grad());
+            let ya = pool_relu(xa.clone() * 1.0, k, s);
+            let yb = library_pool_relu(xb.clone() * 1.0, k, s);
+            let (va, vb) = (
+                ya.to_data().try_to_vec::<f32>().unwrap(),
+                yb.to_data().try_to_vec::<f32>().unwrap(),
+            );
+            assert_eq!(va, vb, "values k {k} s {s} {h}x{w}");
+            let weights = Tensor::<4>::random(ya.dims(), Distribution::Default, &dev);
+            let (ga, gb) = (
+                (ya * weights.clone()).sum().backward(),
+                (yb * weights).sum().backward(),
+            );
+            let (da, db) = (
+                xa.grad(&ga).unwrap().to_data().try_to_vec::<f32>().unwrap(),
+                xb.grad(&gb).unwrap().to_data().try_to_vec::<f32>().unwrap(),
+            );
+            assert_eq!(da, db, "gradients k {k} s {s} {h}x{w}");
+        }
+    }
 
     #[test]
     fn the_pool_passes_gradients_when_training() {
