@@ -68,6 +68,11 @@ pub struct ImportConfig {
     pub thermal_fps: Option<f64>,
     /// Pair recordings of different frame rates by nearest time (else refused).
     pub resample: bool,
+    /// Timestamps of the RGB frames (a file of seconds, one per frame and line); with
+    /// `thermal_times`, frames pair by nearest timestamp instead of by frame rate.
+    pub rgb_times: Option<PathBuf>,
+    /// Timestamps of the thermal frames (same clock as `rgb_times`).
+    pub thermal_times: Option<PathBuf>,
     /// Import only the RGB frames that have a thermal partner (else recordings of
     /// different lengths are refused).
     pub trim: bool,
@@ -94,6 +99,8 @@ impl Default for ImportConfig {
             rgb_fps: None,
             thermal_fps: None,
             resample: false,
+            rgb_times: None,
+            thermal_times: None,
             trim: false,
             threshold: Threshold::Auto,
             min_contrast: None,
@@ -246,6 +253,60 @@ fn warp(t: &Gray, map: &[Option<[f64; 2]>]) -> Vec<f32> {
         .collect()
 }
 
+/// Reads `n` timestamps (seconds, one per line; a header line and `#` comments allowed),
+/// non-decreasing.
+fn read_times(path: &Path, n: usize) -> Result<Vec<f64>> {
+    let text = std::fs::read_to_string(path).map_err(io_err(path))?;
+    let bad = |what: String| Error::File {
+        path: path.to_path_buf(),
+        what,
+    };
+    let mut v = Vec::with_capacity(n);
+    for (k, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        // The last comma-separated field, so `frame,time` files work too.
+        let field = line.rsplit(',').next().unwrap_or(line).trim();
+        match field.parse::<f64>() {
+            Ok(t) if t.is_finite() => {
+                if v.last().is_some_and(|&l| t < l) {
+                    return Err(bad(format!("line {}: time {t} s goes backwards", k + 1)));
+                }
+                v.push(t);
+            }
+            _ if v.is_empty() && k == 0 => continue,
+            _ => return Err(bad(format!("line {}: '{line}' is not a time in seconds", k + 1))),
+        }
+    }
+    if v.len() != n {
+        return Err(bad(format!("{} timestamps for {n} frames", v.len())));
+    }
+    Ok(v)
+}
+
+/// For each RGB time, the thermal frame nearest in time, shifted by `offset` frames; `None`
+/// when that is more than half the thermal recording's median frame interval away or outside.
+fn pair_by_time(rgb: &[f64], thermal: &[f64], offset: i64) -> Vec<Option<usize>> {
+    let mut d: Vec<f64> = thermal.windows(2).map(|w| w[1] - w[0]).collect();
+    d.sort_by(f64::total_cmp);
+    let half = d.get(d.len() / 2).map_or(f64::INFINITY, |m| 0.5 * m + 1e-9);
+    let mut j = 0usize;
+    rgb.iter()
+        .map(|&t| {
+            while j + 1 < thermal.len() && (thermal[j + 1] - t).abs() <= (thermal[j] - t).abs() {
+                j += 1;
+            }
+            if thermal.is_empty() || (thermal[j] - t).abs() > half {
+                return None;
+            }
+            let k = j as i64 + offset;
+            (k >= 0 && (k as usize) < thermal.len()).then_some(k as usize)
+        })
+        .collect()
+}
+
 /// The thermal frame paired with each RGB frame (`None`: outside the thermal recording).
 fn pair(n_rgb: usize, n_th: usize, fps: [f64; 2], offset: i64) -> Vec<Option<usize>> {
     (0..n_rgb)
@@ -326,25 +387,47 @@ fn import_into(
     // Folders run at 30 frames/s, thermal ones at the RGB rate, unless told otherwise.
     let rgb_fps = rf.fps.unwrap_or(30.0);
     let fps = [rgb_fps, tf.fps.unwrap_or(rgb_fps)];
-    if (fps[0] - fps[1]).abs() > 1e-6 * fps[0] && !cfg.resample {
-        return Err(Error::File {
-            path: thermal.to_path_buf(),
-            what: format!(
-                "{} fps, but the RGB recording {} is {} fps: pass --resample to pair frames by nearest time",
-                fps[1],
-                rgb.display(),
-                fps[0]
-            ),
-        });
-    }
-    let pairs = pair(rf.files.len(), tf.files.len(), fps, cfg.offset);
+    let times = match (&cfg.rgb_times, &cfg.thermal_times) {
+        (Some(a), Some(b)) => Some((
+            read_times(a, rf.files.len())?,
+            read_times(b, tf.files.len())?,
+        )),
+        (None, None) => None,
+        _ => {
+            return Err(Error::BadValue {
+                name: "timestamps",
+                value: "one file".into(),
+                why: "give the timestamps of both recordings (--rgb-times and --thermal-times)"
+                    .into(),
+            })
+        }
+    };
+    let pairs = match &times {
+        Some((tr, tt)) => pair_by_time(tr, tt, cfg.offset),
+        None => {
+            if (fps[0] - fps[1]).abs() > 1e-6 * fps[0] && !cfg.resample {
+                return Err(Error::File {
+                    path: thermal.to_path_buf(),
+                    what: format!(
+                        "{} fps, but the RGB recording {} is {} fps: pass --resample to pair \
+                         frames by nearest time, or give both recordings' timestamps",
+                        fps[1],
+                        rgb.display(),
+                        fps[0]
+                    ),
+                });
+            }
+            pair(rf.files.len(), tf.files.len(), fps, cfg.offset)
+        }
+    };
     let keep: Vec<(usize, usize)> = pairs
         .iter()
         .enumerate()
         .filter_map(|(i, j)| j.map(|j| (i, j)))
         .collect();
     let expected_th = ((rf.files.len() as f64) / fps[0] * fps[1]).round() as usize;
-    if keep.len() != rf.files.len() || (!cfg.trim && tf.files.len() != expected_th) {
+    let same_length = times.is_some() || tf.files.len() == expected_th;
+    if keep.len() != rf.files.len() || (!cfg.trim && !same_length) {
         if !cfg.trim || keep.is_empty() {
             return Err(Error::File {
                 path: thermal.to_path_buf(),
@@ -610,6 +693,21 @@ mod tests {
         assert_eq!(pair(4, 4, [30.0, 30.0], 0), [Some(0), Some(1), Some(2), Some(3)]);
         assert_eq!(pair(4, 4, [30.0, 30.0], 1), [Some(1), Some(2), Some(3), None]);
         assert_eq!(pair(3, 5, [30.0, 15.0], 0), [Some(0), Some(1), Some(1)]);
+    }
+
+    #[test]
+    fn timestamps_pair_by_nearest_time_within_half_a_frame() {
+        let rgb = [0.0, 0.033, 0.066, 0.1, 0.2];
+        let th = [0.01, 0.06, 0.11];
+        assert_eq!(pair_by_time(&rgb, &th, 0), [Some(0), Some(0), Some(1), Some(2), None]);
+        assert_eq!(pair_by_time(&rgb, &th, 1), [Some(1), Some(1), Some(2), None, None]);
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("t.csv");
+        std::fs::write(&p, "frame,time_s\n0,0.0\n1,0.5\n").unwrap();
+        assert_eq!(read_times(&p, 2).unwrap(), [0.0, 0.5]);
+        assert!(read_times(&p, 3).unwrap_err().to_string().contains("2 timestamps for 3"));
+        std::fs::write(&p, "0.5\n0.2\n").unwrap();
+        assert!(read_times(&p, 2).unwrap_err().to_string().contains("backwards"));
     }
 
     #[test]

@@ -101,6 +101,13 @@ enum Command {
         /// Pair recordings of different frame rates by nearest time.
         #[arg(long)]
         resample: bool,
+        /// Timestamps of the RGB frames: a file of seconds, one per frame and line (or
+        /// frame,time); with --thermal-times, frames pair by nearest timestamp.
+        #[arg(long, requires = "thermal_times")]
+        rgb_times: Option<PathBuf>,
+        /// Timestamps of the thermal frames, on the same clock.
+        #[arg(long, requires = "rgb_times")]
+        thermal_times: Option<PathBuf>,
         /// Import only the overlap of recordings of different lengths.
         #[arg(long)]
         trim: bool,
@@ -190,6 +197,8 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
             rgb_fps,
             thermal_fps,
             resample,
+            rgb_times,
+            thermal_times,
             trim,
             import: ia,
             id,
@@ -215,6 +224,8 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
                 rgb_fps,
                 thermal_fps,
                 resample,
+                rgb_times,
+                thermal_times,
                 trim,
                 part,
                 replace,
