@@ -7,6 +7,7 @@
 //! cargo features.
 
 pub mod checkpoint;
+pub mod cpu;
 pub mod inference;
 pub mod loss;
 pub mod model;

@@ -44,6 +44,9 @@ enum Command {
 }
 
 fn main() {
+    // Denormal floats slow training several-fold once activations decay (measured: LSTM-CNN
+    // 1.25 -> 0.83 it/s by iteration 60); flush them, on every thread.
+    liquids_nets::cpu::flush_denormals_everywhere();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(a) => cmd::simulate::run(a, cli.quiet),

@@ -167,7 +167,7 @@ fn import_config(a: &ImportArgs) -> Result<ImportConfig> {
     })
 }
 
-pub fn run(a: Args, _quiet: bool) -> Result<()> {
+pub fn run(a: Args, quiet: bool) -> Result<()> {
     match a.command {
         Command::Calibrate {
             rgb,
@@ -286,7 +286,9 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
                 ..import_config(&ia)?
             };
             let r = liquids_real::rig::run_rig(&sim, &rc, &calib.config()?, &ic, &out, &mut |m| {
-                eprintln!("{m}")
+                if !quiet {
+                    eprintln!("{m}")
+                }
             })
             .with_context(|| format!("rig on {}", sim.display()))?;
             println!(

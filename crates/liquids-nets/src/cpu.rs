@@ -1,0 +1,52 @@
+//! CPU floating-point settings for training and inference.
+//!
+//! Once a network's activations and gradients decay, many values become denormal (below
+//! ~1.2e-38), and x86 CPUs compute on them up to a hundred times slower: an LSTM-CNN run on
+//! the quick dataset slowed from 1.25 to 0.83 iterations/s by iteration 60, and to 0.33 later.
+//! Flushing denormals to zero (SSE's FTZ and DAZ bits) keeps the speed; the values flushed
+//! are far below anything the losses or the logits resolve.
+
+/// Sets flush-to-zero and denormals-are-zero on the calling thread (x86-64; elsewhere
+/// nothing).
+pub fn flush_denormals() {
+    #[cfg(target_arch = "x86_64")]
+    #[allow(deprecated)]
+    // SAFETY: `ldmxcsr` of the current MXCSR with the FTZ (bit 15) and DAZ (bit 6) bits set
+    // changes only how this thread rounds denormal results and reads denormal inputs.
+    unsafe {
+        use std::arch::x86_64::{_mm_getcsr, _mm_setcsr};
+        _mm_setcsr(_mm_getcsr() | 0x8040);
+    }
+}
+
+/// [`flush_denormals`] on the calling thread and on every thread of rayon's global pool (the
+/// pool burn's CPU backend and our kernels run on), which this builds; call it first thing in
+/// `main`. Returns false when the global pool was already built (its threads then keep their
+/// settings).
+pub fn flush_denormals_everywhere() -> bool {
+    flush_denormals();
+    rayon::ThreadPoolBuilder::new()
+        .start_handler(|_| flush_denormals())
+        .build_global()
+        .is_ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn denormals_flush_to_zero_on_this_thread() {
+        std::thread::spawn(|| {
+            let tiny = std::hint::black_box(1e-38f32);
+            assert!(tiny * 0.5 != 0.0 || !cfg!(target_arch = "x86_64"));
+            flush_denormals();
+            let half = std::hint::black_box(tiny) * std::hint::black_box(0.5f32);
+            if cfg!(target_arch = "x86_64") {
+                assert_eq!(half, 0.0);
+            }
+        })
+        .join()
+        .unwrap();
+    }
+}
