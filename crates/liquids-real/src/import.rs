@@ -31,7 +31,8 @@ pub enum Threshold {
     /// Otsu's threshold of the histogram of every thermal pixel that falls in the RGB image,
     /// over the whole recording.
     Auto,
-    /// This value, in the thermal files' own units (centikelvin for radiometric 16-bit PNGs).
+    /// This value, in the thermal files' own units (centikelvin for radiometric 16-bit PNGs;
+    /// thermal videos are decoded to 16-bit grey, 8-bit ones scaled by 257).
     Value(f64),
 }
 

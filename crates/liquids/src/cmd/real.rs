@@ -46,7 +46,8 @@ impl CalibArgs {
 #[derive(clap::Args)]
 struct ImportArgs {
     /// Hot-pixel threshold: auto (Otsu over the whole recording) or a value in the thermal
-    /// images' units (centikelvin for 16-bit radiometric PNGs).
+    /// images' units (centikelvin for 16-bit radiometric PNGs; videos are decoded to 16 bits,
+    /// 8-bit ones scaled by 257).
     #[arg(long, default_value = "auto")]
     threshold: String,
     /// Radius of the morphological opening of the mask (RGB pixels; 0 = none).
