@@ -15,6 +15,24 @@ fn main() {
     let mut opt = AdamConfig::new().with_epsilon(1e-8).init();
     let x = Tensor::<4>::random([4, 3, 152, 200], Distribution::Default, &dev);
     let t = Tensor::<3, Int>::random([4, 152, 200], Distribution::Uniform(0.0, 2.0), &dev);
+    // The upsampling deconvolution and the 17x17 convolution alone, forward + backward.
+    let h = Tensor::<4>::random([4, 64, 38, 50], Distribution::Default, &dev).require_grad();
+    let cin = m.trunk.convs[4].weight.val().dims()[1];
+    let h5 = Tensor::<4>::random([4, cin, 38, 50], Distribution::Default, &dev).require_grad();
+    for _ in 0..3 {
+        let t0 = Instant::now();
+        let y = m.up.forward(h.clone(), 152, 200);
+        let _ = y.clone().sum().backward();
+        let t1 = Instant::now();
+        let y = m.trunk.convs[4].forward(h5.clone());
+        let _ = y.sum().backward();
+        let t2 = Instant::now();
+        println!(
+            "deconv fwd+bwd {:.0} ms, 17x17 conv fwd+bwd {:.0} ms",
+            (t1 - t0).as_secs_f64() * 1e3,
+            (t2 - t1).as_secs_f64() * 1e3
+        );
+    }
     for i in 0..4 {
         let t0 = Instant::now();
         let logits = m.forward(x.clone());
@@ -37,3 +55,4 @@ fn main() {
         }
     }
 }
+
