@@ -25,7 +25,7 @@ use crate::{Error, Result};
 pub const MAX_COLLIDERS: usize = 6;
 
 /// Particles per parallel work item.
-const CHUNK: usize = 256;
+const CHUNK: usize = 64;
 
 /// Solver parameters. Lengths in metres, times in seconds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
