@@ -23,7 +23,9 @@ pub mod verify;
 pub use config::DatasetConfig;
 pub use generate::{generate, Event, Phase, Shard, Summary};
 pub use plan::{plan, DatasetJson, Experiment, Part, SequenceEntry};
-pub use reader::{Dataset, DatasetKind, FrameDataset, Input, Loader, RunDataset, Sample, Seq, Target};
+pub use reader::{
+    Dataset, DatasetKind, FrameDataset, Input, Loader, RunDataset, Sample, Seq, Target,
+};
 pub use real::{RealDatasetJson, Recording};
 
 /// The version of this code, written into every `dataset.json`.

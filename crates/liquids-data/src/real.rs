@@ -21,7 +21,8 @@ use crate::{Error, Result};
 pub const REAL_FORMAT: &str = "liquids-real/1";
 
 /// What the labels of real recordings mean.
-pub const LABELS_NOTE: &str = "Labels come from a thermal camera registered to the RGB camera by a \
+pub const LABELS_NOTE: &str =
+    "Labels come from a thermal camera registered to the RGB camera by a \
     table-plane homography: B = 255 and A = 255 where the warped thermal image is hot (heated \
     liquid seen by the thermal camera, i.e. visible liquid); 0 elsewhere. Cup and bowl (R, G, A = \
     85 / 170) are unknown and left 0, and hidden liquid is not labelled, so these recordings are \
@@ -112,7 +113,10 @@ pub fn parse_real(path: &Path, text: &str) -> Result<RealDatasetJson> {
         if !is_safe_name(&r.id) {
             return Err(Error::Format {
                 path: path.to_path_buf(),
-                what: format!("recording '{}' is not a plain name inside the dataset", r.id),
+                what: format!(
+                    "recording '{}' is not a plain name inside the dataset",
+                    r.id
+                ),
             });
         }
     }
@@ -153,7 +157,11 @@ mod tests {
         let mut b2 = rec("b");
         b2.frames = 9;
         d.upsert(b2);
-        let ids: Vec<_> = d.recordings.iter().map(|r| (r.id.as_str(), r.frames)).collect();
+        let ids: Vec<_> = d
+            .recordings
+            .iter()
+            .map(|r| (r.id.as_str(), r.frames))
+            .collect();
         assert_eq!(ids, [("a", 3), ("b", 9)]);
     }
 

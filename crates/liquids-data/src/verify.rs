@@ -191,7 +191,10 @@ pub fn verify_real(root: &Path) -> Result<(RealDatasetJson, Vec<Problem>)> {
                 })
             };
             if !dir.join("meta.json").exists() {
-                bad(dir.join("meta.json"), "recording missing or incomplete".into());
+                bad(
+                    dir.join("meta.json"),
+                    "recording missing or incomplete".into(),
+                );
                 return out;
             }
             check_frames(

@@ -168,7 +168,11 @@ fn pool_relu_gather(x: Tensor<4>, k: usize, s: usize) -> Tensor<4> {
         burn::tensor::TensorData::new(idx, [n * c, oh * ow]),
         &device,
     );
-    relu(x.reshape([n * c, h * w]).gather(1, idx).reshape([n, c, oh, ow]))
+    relu(
+        x.reshape([n * c, h * w])
+            .gather(1, idx)
+            .reshape([n, c, oh, ow]),
+    )
 }
 
 /// Windowed (value, position) maxima over `k` padded by `k / 2`, every `s`-th window, of the
@@ -230,13 +234,22 @@ fn window_argmax(
     for (o, dst) in out.iter_mut().enumerate().take(count) {
         let a = o * s;
         let (l, r) = (h[a], g[a + k - 1]);
-        *dst = if l.1 != u32::MAX && (l.0 >= r.0 || r.1 == u32::MAX) { l } else { r };
+        *dst = if l.1 != u32::MAX && (l.0 >= r.0 || r.1 == u32::MAX) {
+            l
+        } else {
+            r
+        };
     }
 }
 
 /// Per plane of the `[n, c, h, w]` values `v`, the flat position (`y * w + x`) of the maximum
 /// of every pooling window: `(out height, out width, positions)` (plane-major).
-fn pool_argmax(v: &[f32], [n, c, h, w]: [usize; 4], k: usize, s: usize) -> (usize, usize, Vec<i64>) {
+fn pool_argmax(
+    v: &[f32],
+    [n, c, h, w]: [usize; 4],
+    k: usize,
+    s: usize,
+) -> (usize, usize, Vec<i64>) {
     use rayon::prelude::*;
     let p = k / 2;
     let (oh, ow) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
@@ -244,11 +257,24 @@ fn pool_argmax(v: &[f32], [n, c, h, w]: [usize; 4], k: usize, s: usize) -> (usiz
     idx.par_chunks_mut(oh * ow)
         .zip(v.par_chunks(h * w))
         .for_each_init(
-            || (vec![(0f32, 0u32); h * ow], vec![(0f32, 0u32); oh], Vec::new()),
+            || {
+                (
+                    vec![(0f32, 0u32); h * ow],
+                    vec![(0f32, 0u32); oh],
+                    Vec::new(),
+                )
+            },
             |(rows, col, scratch), (dst, plane)| {
                 for y in 0..h {
                     let row = &plane[y * w..(y + 1) * w];
-                    window_argmax(w, k, s, |i| row[i], &mut rows[y * ow..(y + 1) * ow], scratch);
+                    window_argmax(
+                        w,
+                        k,
+                        s,
+                        |i| row[i],
+                        &mut rows[y * ow..(y + 1) * ow],
+                        scratch,
+                    );
                 }
                 for x in 0..ow {
                     window_argmax(h, k, s, |i| rows[i * ow + x].0, col, scratch);
@@ -319,7 +345,11 @@ fn window_max(
     }
     for i in (0..blocks).rev() {
         let v = at(i as isize - p as isize);
-        h[i] = if i % k == k - 1 || i + 1 == blocks { v } else { h[i + 1].max(v) };
+        h[i] = if i % k == k - 1 || i + 1 == blocks {
+            v
+        } else {
+            h[i + 1].max(v)
+        };
     }
     for o in 0..count {
         let a = o * s;
@@ -650,7 +680,14 @@ mod tests {
     #[test]
     fn the_training_pool_gives_the_library_pools_values_and_gradients() {
         let dev = Device::flex().autodiff();
-        for (k, s, h, w) in [(5, 2, 21, 30), (5, 1, 9, 11), (17, 1, 12, 9), (17, 1, 30, 40), (9, 2, 19, 23), (5, 2, 1, 1)] {
+        for (k, s, h, w) in [
+            (5, 2, 21, 30),
+            (5, 1, 9, 11),
+            (17, 1, 12, 9),
+            (17, 1, 30, 40),
+            (9, 2, 19, 23),
+            (5, 2, 1, 1),
+        ] {
             let x0 = Tensor::<4>::random([2, 3, h, w], Distribution::Normal(0.0, 1.0), &dev);
             let (xa, xb) = (x0.clone().require_grad(), x0.require_grad());
             let ya = pool_relu(xa.clone() * 1.0, k, s);
@@ -676,8 +713,8 @@ mod tests {
     #[test]
     fn the_pool_passes_gradients_when_training() {
         let dev = Device::flex().autodiff();
-        let w = Tensor::<4>::random([1, 2, 9, 11], Distribution::Normal(0.0, 1.0), &dev)
-            .require_grad();
+        let w =
+            Tensor::<4>::random([1, 2, 9, 11], Distribution::Normal(0.0, 1.0), &dev).require_grad();
         let y = pool_relu(w.clone() * 2.0, 5, 2);
         assert!(y.is_tracked());
         let g = y.sum().backward();

@@ -122,15 +122,22 @@ pub fn check_homography(h: &Homography, thermal: [usize; 2], rgb: [usize; 2]) ->
     let Some(q) = q else {
         return degenerate("it sends a corner of the thermal image to infinity".into());
     };
-    let cross = |a: Point, b: Point, c: Point| (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]);
-    let turns: Vec<f64> = (0..4).map(|i| cross(q[i], q[(i + 1) % 4], q[(i + 2) % 4])).collect();
+    let cross = |a: Point, b: Point, c: Point| {
+        (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0])
+    };
+    let turns: Vec<f64> = (0..4)
+        .map(|i| cross(q[i], q[(i + 1) % 4], q[(i + 2) % 4]))
+        .collect();
     if !turns.iter().all(|&t| t > 0.0) {
         return degenerate(
             "the thermal image maps to a folded or mirrored quadrilateral (check the pairs' order)"
                 .into(),
         );
     }
-    let area: f64 = 0.5 * (0..4).map(|i| q[i][0] * q[(i + 1) % 4][1] - q[(i + 1) % 4][0] * q[i][1]).sum::<f64>();
+    let area: f64 = 0.5
+        * (0..4)
+            .map(|i| q[i][0] * q[(i + 1) % 4][1] - q[(i + 1) % 4][0] * q[i][1])
+            .sum::<f64>();
     let rgb_area = (rgb[0] * rgb[1]) as f64;
     if !(area.is_finite() && area > 1e-3 * rgb_area && area < 1e4 * rgb_area) {
         return degenerate(format!(
@@ -222,7 +229,8 @@ pub fn calibrate(
         let outside = |q: &Point, s: [usize; 2]| {
             !(q[0] >= 0.0 && q[1] >= 0.0 && q[0] <= s[0] as f64 && q[1] <= s[1] as f64)
         };
-        if let Some(k) = (0..t.len()).find(|&k| outside(&t[k], sizes.1) || outside(&r[k], sizes.0)) {
+        if let Some(k) = (0..t.len()).find(|&k| outside(&t[k], sizes.1) || outside(&r[k], sizes.0))
+        {
             return Err(Error::File {
                 path: p.to_path_buf(),
                 what: format!(
@@ -315,12 +323,23 @@ mod tests {
     fn too_few_or_inconsistent_pairs_are_refused_with_the_reason() {
         let cfg = CalibrationConfig::default();
         let s = ([100, 80], [100, 80]);
-        let e = from_pairs(&[[0.0, 0.0]; 3], &[[0.0, 0.0]; 3], s, "x".into(), Default::default(), &cfg)
-            .unwrap_err();
+        let e = from_pairs(
+            &[[0.0, 0.0]; 3],
+            &[[0.0, 0.0]; 3],
+            s,
+            "x".into(),
+            Default::default(),
+            &cfg,
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("at least 4"), "{e}");
         // Scattered pairs with no common homography.
-        let t: Vec<Point> = (0..10).map(|i| [(i * 37 % 100) as f64, (i * 53 % 80) as f64]).collect();
-        let r: Vec<Point> = (0..10).map(|i| [(i * 71 % 100) as f64, (i * 13 % 80) as f64]).collect();
+        let t: Vec<Point> = (0..10)
+            .map(|i| [(i * 37 % 100) as f64, (i * 53 % 80) as f64])
+            .collect();
+        let r: Vec<Point> = (0..10)
+            .map(|i| [(i * 71 % 100) as f64, (i * 13 % 80) as f64])
+            .collect();
         let e = from_pairs(&t, &r, s, "x".into(), Default::default(), &cfg).unwrap_err();
         assert!(e.to_string().contains("agree within"), "{e}");
     }
@@ -329,9 +348,16 @@ mod tests {
     fn the_points_csv_takes_a_header_and_names_a_bad_line() {
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("p.csv");
-        std::fs::write(&p, "thermal_x,thermal_y,rgb_x,rgb_y\n1,2,3,4\n# c\n5,6,7,8\n").unwrap();
+        std::fs::write(
+            &p,
+            "thermal_x,thermal_y,rgb_x,rgb_y\n1,2,3,4\n# c\n5,6,7,8\n",
+        )
+        .unwrap();
         let (t, r) = read_points(&p).unwrap();
-        assert_eq!((t, r), (vec![[1.0, 2.0], [5.0, 6.0]], vec![[3.0, 4.0], [7.0, 8.0]]));
+        assert_eq!(
+            (t, r),
+            (vec![[1.0, 2.0], [5.0, 6.0]], vec![[3.0, 4.0], [7.0, 8.0]])
+        );
         std::fs::write(&p, "1,2,3,4\n5,6,x,8\n").unwrap();
         assert!(read_points(&p).unwrap_err().to_string().contains("line 2"));
     }

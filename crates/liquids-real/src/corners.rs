@@ -100,7 +100,9 @@ fn x_junction(img: &Gray, x: f64, y: f64, r: f64) -> bool {
     }
     let (lo, hi) = v
         .iter()
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
     if hi - lo < 0.25 {
         return false;
     }
@@ -222,7 +224,9 @@ fn candidates(s: &Gray, ring: f64) -> Vec<(f64, f64, f32)> {
 fn hull(p: &[Point]) -> Vec<Point> {
     let mut v = p.to_vec();
     v.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
-    let cross = |o: Point, a: Point, b: Point| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
+    let cross = |o: Point, a: Point, b: Point| {
+        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    };
     let mut lower: Vec<Point> = Vec::new();
     for &q in &v {
         while lower.len() >= 2 && cross(lower[lower.len() - 2], lower[lower.len() - 1], q) <= 0.0 {
@@ -279,7 +283,11 @@ fn order(pts: &[Point], inner: [usize; 2]) -> Option<(Vec<Point>, usize)> {
         q.iter().map(|p| p[0]).sum::<f64>() / 4.0,
         q.iter().map(|p| p[1]).sum::<f64>() / 4.0,
     );
-    q.sort_by(|a, b| (a[1] - my).atan2(a[0] - mx).total_cmp(&(b[1] - my).atan2(b[0] - mx)));
+    q.sort_by(|a, b| {
+        (a[1] - my)
+            .atan2(a[0] - mx)
+            .total_cmp(&(b[1] - my).atan2(b[0] - mx))
+    });
     let tl = (0..4)
         .min_by(|&i, &j| (q[i][0] + q[i][1]).total_cmp(&(q[j][0] + q[j][1])))
         .unwrap_or(0);
@@ -330,10 +338,16 @@ fn order(pts: &[Point], inner: [usize; 2]) -> Option<(Vec<Point>, usize)> {
 
 /// The board's inner corners in `img` (continuous pixel coordinates, the image's top-left
 /// corner at (0, 0)), row by row from the top-left corner; the row length is returned too.
-pub fn find_board(img: &Gray, cfg: &CornerConfig) -> std::result::Result<(Vec<Point>, usize), String> {
+pub fn find_board(
+    img: &Gray,
+    cfg: &CornerConfig,
+) -> std::result::Result<(Vec<Point>, usize), String> {
     let want = cfg.inner[0] * cfg.inner[1];
     if cfg.inner[0] < 2 || cfg.inner[1] < 2 {
-        return Err(format!("a board needs at least 2 x 2 inner corners, not {:?}", cfg.inner));
+        return Err(format!(
+            "a board needs at least 2 x 2 inner corners, not {:?}",
+            cfg.inner
+        ));
     }
     let s = smooth(&normalise(img), cfg.sigma);
     let c = candidates(&s, cfg.ring);
@@ -345,7 +359,10 @@ pub fn find_board(img: &Gray, cfg: &CornerConfig) -> std::result::Result<(Vec<Po
             cfg.inner[1]
         ));
     }
-    let pts: Vec<Point> = c[..want].iter().map(|&(x, y, _)| [x + 0.5, y + 0.5]).collect();
+    let pts: Vec<Point> = c[..want]
+        .iter()
+        .map(|&(x, y, _)| [x + 0.5, y + 0.5])
+        .collect();
     order(&pts, cfg.inner).ok_or_else(|| {
         format!(
             "{want} corners found, but they do not form a {} x {} grid",

@@ -81,7 +81,11 @@ fn normaliser(pts: &[Point]) -> Homography {
         .map(|p| ((p[0] - cx).powi(2) + (p[1] - cy).powi(2)).sqrt())
         .sum::<f64>()
         / n;
-    let s = if d > 0.0 { std::f64::consts::SQRT_2 / d } else { 1.0 };
+    let s = if d > 0.0 {
+        std::f64::consts::SQRT_2 / d
+    } else {
+        1.0
+    };
     Homography([s, 0.0, -s * cx, 0.0, s, -s * cy, 0.0, 0.0, 1.0])
 }
 
@@ -146,8 +150,28 @@ pub fn dlt(from: &[Point], to: &[Point]) -> Option<Homography> {
         let p = tf.apply(*p)?;
         let q = tt.apply(*q)?;
         let rows = [
-            [-p[0], -p[1], -1.0, 0.0, 0.0, 0.0, q[0] * p[0], q[0] * p[1], q[0]],
-            [0.0, 0.0, 0.0, -p[0], -p[1], -1.0, q[1] * p[0], q[1] * p[1], q[1]],
+            [
+                -p[0],
+                -p[1],
+                -1.0,
+                0.0,
+                0.0,
+                0.0,
+                q[0] * p[0],
+                q[0] * p[1],
+                q[0],
+            ],
+            [
+                0.0,
+                0.0,
+                0.0,
+                -p[0],
+                -p[1],
+                -1.0,
+                q[1] * p[0],
+                q[1] * p[1],
+                q[1],
+            ],
         ];
         for r in &rows {
             for i in 0..9 {
@@ -264,9 +288,7 @@ pub fn refine(h: &Homography, from: &[Point], to: &[Point]) -> Homography {
         .max_by(|&i, &j| g.0[i].abs().total_cmp(&g.0[j].abs()))
         .unwrap_or(8);
     let free: Vec<usize> = (0..9).filter(|&i| i != fixed).collect();
-    let cost = |g: &Homography| -> f64 {
-        errors(g, &from_n, &to_n).iter().map(|e| e * e).sum()
-    };
+    let cost = |g: &Homography| -> f64 { errors(g, &from_n, &to_n).iter().map(|e| e * e).sum() };
     let mut c = cost(&g);
     let mut lambda = 1e-3;
     for _ in 0..100 {
@@ -277,8 +299,28 @@ pub fn refine(h: &Homography, from: &[Point], to: &[Point]) -> Homography {
             let w = m[6] * p[0] + m[7] * p[1] + m[8];
             let u = (m[0] * p[0] + m[1] * p[1] + m[2]) / w;
             let v = (m[3] * p[0] + m[4] * p[1] + m[5]) / w;
-            let ju = [p[0] / w, p[1] / w, 1.0 / w, 0.0, 0.0, 0.0, -u * p[0] / w, -u * p[1] / w, -u / w];
-            let jv = [0.0, 0.0, 0.0, p[0] / w, p[1] / w, 1.0 / w, -v * p[0] / w, -v * p[1] / w, -v / w];
+            let ju = [
+                p[0] / w,
+                p[1] / w,
+                1.0 / w,
+                0.0,
+                0.0,
+                0.0,
+                -u * p[0] / w,
+                -u * p[1] / w,
+                -u / w,
+            ];
+            let jv = [
+                0.0,
+                0.0,
+                0.0,
+                p[0] / w,
+                p[1] / w,
+                1.0 / w,
+                -v * p[0] / w,
+                -v * p[1] / w,
+                -v / w,
+            ];
             for (jrow, r) in [(ju, u - q[0]), (jv, v - q[1])] {
                 for (a, &i) in free.iter().enumerate() {
                     jtr[a] += jrow[i] * r;
@@ -433,7 +475,9 @@ mod tests {
         let p = [100.0, 50.0];
         let q = inv.apply(h.apply(p).unwrap()).unwrap();
         assert!((q[0] - p[0]).abs() < 1e-9 && (q[1] - p[1]).abs() < 1e-9);
-        assert!(Homography([1.0, 2.0, 0.0, 2.0, 4.0, 0.0, 0.0, 0.0, 0.0]).inverse().is_none());
+        assert!(Homography([1.0, 2.0, 0.0, 2.0, 4.0, 0.0, 0.0, 0.0, 0.0])
+            .inverse()
+            .is_none());
     }
 
     #[test]
@@ -445,7 +489,10 @@ mod tests {
             .iter()
             .map(|p| {
                 let q = h.apply(*p).unwrap();
-                [q[0] + rng.random_range(-0.3..0.3), q[1] + rng.random_range(-0.3..0.3)]
+                [
+                    q[0] + rng.random_range(-0.3..0.3),
+                    q[1] + rng.random_range(-0.3..0.3),
+                ]
             })
             .collect();
         for k in [3, 17, 30, 41] {
@@ -470,7 +517,10 @@ mod tests {
             .enumerate()
             .map(|(i, p)| {
                 let q = h.apply(*p).unwrap();
-                [q[0] + 0.4 * ((i * 7 % 5) as f64 - 2.0), q[1] - 0.3 * ((i * 3 % 4) as f64 - 1.5)]
+                [
+                    q[0] + 0.4 * ((i * 7 % 5) as f64 - 2.0),
+                    q[1] - 0.3 * ((i * 3 % 4) as f64 - 1.5),
+                ]
             })
             .collect();
         let d = dlt(&from, &to).unwrap();
@@ -481,8 +531,22 @@ mod tests {
 
     #[test]
     fn collinear_points_are_not_in_general_position() {
-        assert!(!general_position(&[[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [0.0, 5.0]]));
-        assert!(general_position(&[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]));
-        assert!(dlt(&[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0]], &[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0]]).is_none());
+        assert!(!general_position(&[
+            [0.0, 0.0],
+            [1.0, 1.0],
+            [2.0, 2.0],
+            [0.0, 5.0]
+        ]));
+        assert!(general_position(&[
+            [0.0, 0.0],
+            [1.0, 0.0],
+            [1.0, 1.0],
+            [0.0, 1.0]
+        ]));
+        assert!(dlt(
+            &[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0]],
+            &[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0]]
+        )
+        .is_none());
     }
 }

@@ -225,14 +225,24 @@ fn is_rgb8_png(p: &Path) -> bool {
             .is_some_and(|d| d.color_type() == image::ColorType::Rgb8)
 }
 
-fn save_png(path: &Path, w: usize, h: usize, bytes: &[u8], colour: ExtendedColorType) -> Result<()> {
+fn save_png(
+    path: &Path,
+    w: usize,
+    h: usize,
+    bytes: &[u8],
+    colour: ExtendedColorType,
+) -> Result<()> {
     let f = std::fs::File::create(path).map_err(io_err(path))?;
-    PngEncoder::new_with_quality(std::io::BufWriter::new(f), CompressionType::Fast, FilterType::Adaptive)
-        .write_image(bytes, w as u32, h as u32, colour)
-        .map_err(|e| Error::File {
-            path: path.to_path_buf(),
-            what: e.to_string(),
-        })
+    PngEncoder::new_with_quality(
+        std::io::BufWriter::new(f),
+        CompressionType::Fast,
+        FilterType::Adaptive,
+    )
+    .write_image(bytes, w as u32, h as u32, colour)
+    .map_err(|e| Error::File {
+        path: path.to_path_buf(),
+        what: e.to_string(),
+    })
 }
 
 /// For every RGB pixel centre, the thermal index coordinates it sees (`None` outside).
@@ -278,7 +288,12 @@ fn read_times(path: &Path, n: usize) -> Result<Vec<f64>> {
                 v.push(t);
             }
             _ if v.is_empty() && k == 0 => continue,
-            _ => return Err(bad(format!("line {}: '{line}' is not a time in seconds", k + 1))),
+            _ => {
+                return Err(bad(format!(
+                    "line {}: '{line}' is not a time in seconds",
+                    k + 1
+                )))
+            }
         }
     }
     if v.len() != n {
@@ -561,7 +576,13 @@ fn import_into(
                     n += 1;
                 }
             }
-            save_png(&tmp.join("labels").join(&name), w, h, &px, ExtendedColorType::Rgba8)?;
+            save_png(
+                &tmp.join("labels").join(&name),
+                w,
+                h,
+                &px,
+                ExtendedColorType::Rgba8,
+            )?;
             let dst = tmp.join("rgb").join(&name);
             let src = &rf.files[i];
             if rf.scratch {
@@ -655,7 +676,9 @@ pub fn label_iou(a: &Path, truth: &Path, truth_first: usize, n: usize) -> Result
         .into_par_iter()
         .map(|k| {
             let pa = a.join("labels").join(format!("{k:06}.png"));
-            let pt = truth.join("labels").join(format!("{:06}.png", truth_first + k));
+            let pt = truth
+                .join("labels")
+                .join(format!("{:06}.png", truth_first + k));
             let read = |p: &Path| {
                 image::open(p)
                     .map(|i| i.to_rgba8())
@@ -691,8 +714,14 @@ mod tests {
 
     #[test]
     fn pairing_applies_the_offset_and_marks_frames_outside_the_thermal_recording() {
-        assert_eq!(pair(4, 4, [30.0, 30.0], 0), [Some(0), Some(1), Some(2), Some(3)]);
-        assert_eq!(pair(4, 4, [30.0, 30.0], 1), [Some(1), Some(2), Some(3), None]);
+        assert_eq!(
+            pair(4, 4, [30.0, 30.0], 0),
+            [Some(0), Some(1), Some(2), Some(3)]
+        );
+        assert_eq!(
+            pair(4, 4, [30.0, 30.0], 1),
+            [Some(1), Some(2), Some(3), None]
+        );
         assert_eq!(pair(3, 5, [30.0, 15.0], 0), [Some(0), Some(1), Some(1)]);
     }
 
@@ -700,21 +729,36 @@ mod tests {
     fn timestamps_pair_by_nearest_time_within_half_a_frame() {
         let rgb = [0.0, 0.033, 0.066, 0.1, 0.2];
         let th = [0.01, 0.06, 0.11];
-        assert_eq!(pair_by_time(&rgb, &th, 0), [Some(0), Some(0), Some(1), Some(2), None]);
-        assert_eq!(pair_by_time(&rgb, &th, 1), [Some(1), Some(1), Some(2), None, None]);
+        assert_eq!(
+            pair_by_time(&rgb, &th, 0),
+            [Some(0), Some(0), Some(1), Some(2), None]
+        );
+        assert_eq!(
+            pair_by_time(&rgb, &th, 1),
+            [Some(1), Some(1), Some(2), None, None]
+        );
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("t.csv");
         std::fs::write(&p, "frame,time_s\n0,0.0\n1,0.5\n").unwrap();
         assert_eq!(read_times(&p, 2).unwrap(), [0.0, 0.5]);
-        assert!(read_times(&p, 3).unwrap_err().to_string().contains("2 timestamps for 3"));
+        assert!(read_times(&p, 3)
+            .unwrap_err()
+            .to_string()
+            .contains("2 timestamps for 3"));
         std::fs::write(&p, "0.5\n0.2\n").unwrap();
-        assert!(read_times(&p, 2).unwrap_err().to_string().contains("backwards"));
+        assert!(read_times(&p, 2)
+            .unwrap_err()
+            .to_string()
+            .contains("backwards"));
     }
 
     #[test]
     fn thresholds_parse() {
         assert_eq!("auto".parse::<Threshold>().unwrap(), Threshold::Auto);
-        assert_eq!("31000".parse::<Threshold>().unwrap(), Threshold::Value(31000.0));
+        assert_eq!(
+            "31000".parse::<Threshold>().unwrap(),
+            Threshold::Value(31000.0)
+        );
         assert!("hot".parse::<Threshold>().is_err());
     }
 }

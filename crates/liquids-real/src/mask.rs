@@ -24,7 +24,10 @@ impl Histogram {
 
     fn bin(&self, v: f64) -> usize {
         let n = self.counts.len();
-        (((v - self.lo) / (self.hi - self.lo) * n as f64).floor().max(0.0) as usize).min(n - 1)
+        (((v - self.lo) / (self.hi - self.lo) * n as f64)
+            .floor()
+            .max(0.0) as usize)
+            .min(n - 1)
     }
 
     /// Counts `values` (NaN skipped).
@@ -84,7 +87,9 @@ impl Histogram {
             - 1;
         let b = (first + last) / 2;
         let cold: u64 = self.counts[..=b].iter().sum();
-        let s_cold: f64 = (0..=b).map(|k| self.counts[k] as f64 * self.centre(k)).sum();
+        let s_cold: f64 = (0..=b)
+            .map(|k| self.counts[k] as f64 * self.centre(k))
+            .sum();
         Some(Otsu {
             threshold: self.lo + (b + 1) as f64 / self.counts.len() as f64 * (self.hi - self.lo),
             cold_mean: s_cold / cold as f64,
@@ -248,11 +253,20 @@ mod tests {
         m[2 * w + 9] = true; // diagonal neighbour: one blob of 2
         let r = remove_small_blobs(&m, w, h, 3);
         assert_eq!(r.iter().filter(|&&v| v).count(), 5);
-        assert_eq!(remove_small_blobs(&m, w, h, 2).iter().filter(|&&v| v).count(), 7);
+        assert_eq!(
+            remove_small_blobs(&m, w, h, 2)
+                .iter()
+                .filter(|&&v| v)
+                .count(),
+            7
+        );
     }
 
     #[test]
     fn iou_counts() {
-        assert_eq!(intersection_union(&[true, true, false, false], &[true, false, true, false]), (1, 3));
+        assert_eq!(
+            intersection_union(&[true, true, false, false], &[true, false, true, false]),
+            (1, 3)
+        );
     }
 }

@@ -56,17 +56,18 @@ pub fn read_gray(path: &Path) -> Result<Gray> {
     let img = image::open(path).map_err(|e| bad(path, e.to_string()))?;
     let (width, height) = (img.width() as usize, img.height() as usize);
     let full_scale = match img.color() {
-        image::ColorType::L8 | image::ColorType::La8 | image::ColorType::Rgb8 | image::ColorType::Rgba8 => 255.0,
+        image::ColorType::L8
+        | image::ColorType::La8
+        | image::ColorType::Rgb8
+        | image::ColorType::Rgba8 => 255.0,
         _ => 65535.0,
     };
     let data = match &img {
         image::DynamicImage::ImageLuma16(g) => g.pixels().map(|p| p.0[0] as f32).collect(),
         image::DynamicImage::ImageLuma8(g) => g.pixels().map(|p| p.0[0] as f32).collect(),
-        image::DynamicImage::ImageRgb16(_) | image::DynamicImage::ImageRgba16(_) => img
-            .to_luma16()
-            .pixels()
-            .map(|p| p.0[0] as f32)
-            .collect(),
+        image::DynamicImage::ImageRgb16(_) | image::DynamicImage::ImageRgba16(_) => {
+            img.to_luma16().pixels().map(|p| p.0[0] as f32).collect()
+        }
         _ => img.to_luma8().pixels().map(|p| p.0[0] as f32).collect(),
     };
     Ok(Gray {

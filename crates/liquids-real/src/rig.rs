@@ -73,14 +73,14 @@ pub fn run_rig(
     cal.write(&cal_path)?;
     // Against the exact corners.
     let tm_path = seq.join("thermal.json");
-    let tm: ThermalMeta = serde_json::from_str(
-        &std::fs::read_to_string(&tm_path).map_err(io_err(&tm_path))?,
-    )
-    .map_err(|e| Error::File {
-        path: tm_path.clone(),
-        what: e.to_string(),
-    })?;
-    let to_p = |v: &[[f32; 2]]| -> Vec<Point> { v.iter().map(|p| [p[0] as f64, p[1] as f64]).collect() };
+    let tm: ThermalMeta =
+        serde_json::from_str(&std::fs::read_to_string(&tm_path).map_err(io_err(&tm_path))?)
+            .map_err(|e| Error::File {
+                path: tm_path.clone(),
+                what: e.to_string(),
+            })?;
+    let to_p =
+        |v: &[[f32; 2]]| -> Vec<Point> { v.iter().map(|p| [p[0] as f64, p[1] as f64]).collect() };
     let e = errors(
         &cal.thermal_to_rgb,
         &to_p(&tm.board_corners_thermal),
@@ -92,7 +92,14 @@ pub fn run_rig(
     let ds = out.join("dataset");
     let mut ic = import_cfg.clone();
     ic.replace = true;
-    let rep = import(&seq.join("rgb"), &seq.join("thermal"), &cal_path, &ds, &ic, &mut |_, _| {})?;
+    let rep = import(
+        &seq.join("rgb"),
+        &seq.join("thermal"),
+        &cal_path,
+        &ds,
+        &ic,
+        &mut |_, _| {},
+    )?;
     let first = rc.frames.map_or(0, |f| f[0]);
     let (i, u) = label_iou(&ds.join("sequences").join(&ic.id), &seq, first, rep.frames)?;
     let report = RigReport {

@@ -45,7 +45,15 @@ fn rig(root: &Path) -> PathBuf {
         id: "rig".into(),
         ..Default::default()
     };
-    let r = run_rig(&sim, &render, &CalibrationConfig::default(), &ic, &out, &mut |_| {}).unwrap();
+    let r = run_rig(
+        &sim,
+        &render,
+        &CalibrationConfig::default(),
+        &ic,
+        &out,
+        &mut |_| {},
+    )
+    .unwrap();
     // The calibration is exact to a fraction of a pixel, the labels close to the truth.
     assert_eq!(r.corners, 48);
     assert!(r.truth_max_px <= 1.0, "{r:?}");
@@ -88,7 +96,10 @@ fn the_rig_calibrates_imports_and_every_reader_opens_the_result_and_bad_input_is
         ..Default::default()
     };
     let e = import(&rgb, &short, &cal, &ds_root, &cfg("short"), &mut |_, _| {}).unwrap_err();
-    assert!(e.to_string().contains("differ in length") && e.to_string().contains("--trim"), "{e}");
+    assert!(
+        e.to_string().contains("differ in length") && e.to_string().contains("--trim"),
+        "{e}"
+    );
     // With --trim, the overlap.
     let r = import(
         &rgb,
@@ -117,7 +128,15 @@ fn the_rig_calibrates_imports_and_every_reader_opens_the_result_and_bad_input_is
         std::fs::copy(&p, corrupt.join(p.file_name().unwrap())).unwrap();
     }
     std::fs::write(corrupt.join("000023.png"), b"garbage").unwrap();
-    let e = import(&rgb, &corrupt, &cal, &ds_root, &cfg("corrupt"), &mut |_, _| {}).unwrap_err();
+    let e = import(
+        &rgb,
+        &corrupt,
+        &cal,
+        &ds_root,
+        &cfg("corrupt"),
+        &mut |_, _| {},
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("000023.png"), "{e}");
     assert!(!ds_root.join("sequences/corrupt").exists());
     assert!(Dataset::open(&ds_root)
@@ -137,7 +156,10 @@ fn the_rig_calibrates_imports_and_every_reader_opens_the_result_and_bad_input_is
         &CalibrationConfig::default(),
     )
     .unwrap_err();
-    assert!(e.to_string().contains("000020.png") && e.to_string().contains("usable points"), "{e}");
+    assert!(
+        e.to_string().contains("000020.png") && e.to_string().contains("usable points"),
+        "{e}"
+    );
     // Collinear clicked pairs: a degenerate homography.
     let pts = d.path().join("pairs.csv");
     std::fs::write(

@@ -17,8 +17,8 @@ use crate::background::{Environment, Source, Video};
 use crate::bvh::Bvh;
 use crate::camera::{sample_pattern, Camera, View};
 use crate::surface::{self, SurfaceConfig};
-use crate::thermal::{self as thermal_cam, CalibrationBoard, ThermalConfig};
 use crate::texture::{self, Role, TABLE_TEXTURE};
+use crate::thermal::{self as thermal_cam, CalibrationBoard, ThermalConfig};
 use crate::trace::{self, default_lights, BackgroundPlane, Instance, LiquidOptics, Object, World};
 use crate::{io_err, Error, Result, CODE_VERSION};
 

@@ -112,14 +112,26 @@ impl ThermalConfig {
         }
         if let Some(v) = self.vfov_deg {
             if !(v > 1.0 && v < 170.0) {
-                return bad("thermal vfov_deg", v.to_string(), "must be in (1, 170) degrees");
+                return bad(
+                    "thermal vfov_deg",
+                    v.to_string(),
+                    "must be in (1, 170) degrees",
+                );
             }
         }
         if !(self.blur_px >= 0.0 && self.blur_px <= 20.0) {
-            return bad("thermal blur_px", self.blur_px.to_string(), "must be in [0, 20]");
+            return bad(
+                "thermal blur_px",
+                self.blur_px.to_string(),
+                "must be in [0, 20]",
+            );
         }
         if !(self.noise_k >= 0.0 && self.noise_k <= 50.0) {
-            return bad("thermal noise_k", self.noise_k.to_string(), "must be in [0, 50]");
+            return bad(
+                "thermal noise_k",
+                self.noise_k.to_string(),
+                "must be in [0, 50]",
+            );
         }
         if self.spp == 0 || self.spp > 256 {
             return bad("thermal spp", self.spp.to_string(), "must be 1..256");
@@ -140,14 +152,22 @@ impl ThermalConfig {
                 "must be in (-200, 300) °C",
             );
         }
-        if self.rotation_deg.iter().any(|v| !v.is_finite() || v.abs() > 45.0) {
+        if self
+            .rotation_deg
+            .iter()
+            .any(|v| !v.is_finite() || v.abs() > 45.0)
+        {
             return bad(
                 "thermal rotation_deg",
                 format!("{:?}", self.rotation_deg),
                 "each angle must be within 45 degrees",
             );
         }
-        if self.offset_m.iter().any(|v| !v.is_finite() || v.abs() > 1.0) {
+        if self
+            .offset_m
+            .iter()
+            .any(|v| !v.is_finite() || v.abs() > 1.0)
+        {
             return bad(
                 "thermal offset_m",
                 format!("{:?}", self.offset_m),
@@ -362,7 +382,9 @@ pub fn render_thermal(
         for (x, px) in row.iter_mut().enumerate() {
             let s: f32 = samples
                 .iter()
-                .map(|&(sx, sy)| temperature(world, camera, cfg, board, x as f32 + sx, y as f32 + sy))
+                .map(|&(sx, sy)| {
+                    temperature(world, camera, cfg, board, x as f32 + sx, y as f32 + sy)
+                })
                 .sum();
             *px = s / samples.len() as f32;
         }
@@ -393,7 +415,10 @@ mod tests {
         let v: Vec<f32> = (0..20_000).map(|i| gaussian(7, 3, i)).collect();
         let mean = v.iter().sum::<f32>() / v.len() as f32;
         let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / v.len() as f32;
-        assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.05, "{mean} {var}");
+        assert!(
+            mean.abs() < 0.03 && (var - 1.0).abs() < 0.05,
+            "{mean} {var}"
+        );
         assert_eq!(gaussian(7, 3, 11), gaussian(7, 3, 11));
         assert_ne!(gaussian(7, 3, 11), gaussian(7, 4, 11));
     }
@@ -444,6 +469,8 @@ mod tests {
         .camera(&rgb);
         assert!((rolled.forward - rgb.forward).length() < 1e-5);
         assert!(rolled.right.dot(rgb.up).abs() > 0.999);
-        assert!((celsius(((22.0 + ZERO_CELSIUS_K) * KELVIN_SCALE).round() as u16) - 22.0).abs() < 0.006);
+        assert!(
+            (celsius(((22.0 + ZERO_CELSIUS_K) * KELVIN_SCALE).round() as u16) - 22.0).abs() < 0.006
+        );
     }
 }

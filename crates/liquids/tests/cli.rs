@@ -378,8 +378,19 @@ fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
     let sim = d.path().join("sim");
     let o = liquids(
         &[
-            "simulate", "--preset", "quick", "--spacing", "0.008", "--seconds", "1", "--fill",
-            "0.9", "--trajectory", "fast", "--out", sim.to_str().unwrap(),
+            "simulate",
+            "--preset",
+            "quick",
+            "--spacing",
+            "0.008",
+            "--seconds",
+            "1",
+            "--fill",
+            "0.9",
+            "--trajectory",
+            "fast",
+            "--out",
+            sim.to_str().unwrap(),
         ],
         None,
     );
@@ -387,8 +398,18 @@ fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
     let rig = d.path().join("rig");
     let o = liquids(
         &[
-            "real", "rig", "--sim", sim.to_str().unwrap(), "--frames", "20..26", "--size",
-            "256x192", "--thermal-size", "200x150", "--out", rig.to_str().unwrap(),
+            "real",
+            "rig",
+            "--sim",
+            sim.to_str().unwrap(),
+            "--frames",
+            "20..26",
+            "--size",
+            "256x192",
+            "--thermal-size",
+            "200x150",
+            "--out",
+            rig.to_str().unwrap(),
         ],
         None,
     );
@@ -400,8 +421,13 @@ fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
     let cal = d.path().join("calib.json");
     let o = liquids(
         &[
-            "real", "calibrate", "--rgb", seq.join("calibration/rgb.png").to_str().unwrap(),
-            "--thermal", seq.join("calibration/thermal.png").to_str().unwrap(), "--out",
+            "real",
+            "calibrate",
+            "--rgb",
+            seq.join("calibration/rgb.png").to_str().unwrap(),
+            "--thermal",
+            seq.join("calibration/thermal.png").to_str().unwrap(),
+            "--out",
             cal.to_str().unwrap(),
         ],
         None,
@@ -411,9 +437,20 @@ fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
     let ds = d.path().join("real");
     let o = liquids(
         &[
-            "real", "import", "--rgb", seq.join("rgb").to_str().unwrap(), "--thermal",
-            seq.join("thermal").to_str().unwrap(), "--calibration", cal.to_str().unwrap(),
-            "--id", "pour1", "--part", "train", "--out", ds.to_str().unwrap(),
+            "real",
+            "import",
+            "--rgb",
+            seq.join("rgb").to_str().unwrap(),
+            "--thermal",
+            seq.join("thermal").to_str().unwrap(),
+            "--calibration",
+            cal.to_str().unwrap(),
+            "--id",
+            "pour1",
+            "--part",
+            "train",
+            "--out",
+            ds.to_str().unwrap(),
         ],
         None,
     );
@@ -424,8 +461,22 @@ fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
     let run = d.path().join("run");
     let o = liquids(
         &[
-            "train", "--model", "lstm", "--task", "detection", "--dataset", ds.to_str().unwrap(),
-            "--split", "e1", "--iterations", "2", "--unroll", "3", "--batch", "1", "--out",
+            "train",
+            "--model",
+            "lstm",
+            "--task",
+            "detection",
+            "--dataset",
+            ds.to_str().unwrap(),
+            "--split",
+            "e1",
+            "--iterations",
+            "2",
+            "--unroll",
+            "3",
+            "--batch",
+            "1",
+            "--out",
             run.to_str().unwrap(),
         ],
         None,
@@ -434,8 +485,13 @@ fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
     let pred = d.path().join("pred");
     let o = liquids(
         &[
-            "predict", "--checkpoint", run.to_str().unwrap(), "--input",
-            ds.join("sequences/pour1").to_str().unwrap(), "--video", "--out",
+            "predict",
+            "--checkpoint",
+            run.to_str().unwrap(),
+            "--input",
+            ds.join("sequences/pour1").to_str().unwrap(),
+            "--video",
+            "--out",
             pred.to_str().unwrap(),
         ],
         None,
@@ -452,15 +508,29 @@ fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
     // A mismatched calibration is refused naming the file.
     let small = d.path().join("small");
     std::fs::create_dir_all(&small).unwrap();
-    image::RgbImage::new(10, 8).save(small.join("000000.png")).unwrap();
+    image::RgbImage::new(10, 8)
+        .save(small.join("000000.png"))
+        .unwrap();
     let o = liquids(
         &[
-            "real", "import", "--rgb", small.to_str().unwrap(), "--thermal",
-            seq.join("thermal").to_str().unwrap(), "--calibration", cal.to_str().unwrap(),
-            "--trim", "--out", ds.to_str().unwrap(),
+            "real",
+            "import",
+            "--rgb",
+            small.to_str().unwrap(),
+            "--thermal",
+            seq.join("thermal").to_str().unwrap(),
+            "--calibration",
+            cal.to_str().unwrap(),
+            "--trim",
+            "--out",
+            ds.to_str().unwrap(),
         ],
         None,
     );
     assert!(!o.status.success());
-    assert!(stderr(&o).contains("000000.png") && stderr(&o).contains("calibration"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("000000.png") && stderr(&o).contains("calibration"),
+        "{}",
+        stderr(&o)
+    );
 }

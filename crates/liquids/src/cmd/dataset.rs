@@ -35,8 +35,7 @@ enum Command {
 pub fn run(a: Args, quiet: bool) -> Result<()> {
     match a.command {
         Command::Verify { dataset, repair } => {
-            let real = liquids_data::Dataset::open(&dataset)
-                .is_ok_and(|d| d.synthetic().is_none());
+            let real = liquids_data::Dataset::open(&dataset).is_ok_and(|d| d.synthetic().is_none());
             if real {
                 let (d, problems) = verify::verify_real(&dataset)
                     .with_context(|| format!("verifying {}", dataset.display()))?;

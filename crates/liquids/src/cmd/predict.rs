@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use burn::tensor::Tensor;
 use clap::Parser;
-use liquids_nets::inference::{image_tensor, LstmStream, MfStream};
 use liquids_eval::visual;
+use liquids_nets::inference::{image_tensor, LstmStream, MfStream};
 use liquids_nets::{checkpoint, npy, ModelKind, Net};
 
 #[derive(Parser)]
@@ -179,7 +179,11 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
                     .with_context(|| format!("reading the labels {}", lp.display()))?
                     .to_rgba8();
                 if lab.dimensions() != img.dimensions() {
-                    bail!("{}: {:?}, its frame is {w}x{h}", lp.display(), lab.dimensions());
+                    bail!(
+                        "{}: {:?}, its frame is {w}x{h}",
+                        lp.display(),
+                        lab.dimensions()
+                    );
                 }
                 let mask: Vec<bool> = lab.pixels().map(|p| p.0[2] == 255).collect();
                 panels.push(visual::mask_overlay(&img, &mask, visual::TRUTH_COLOUR));

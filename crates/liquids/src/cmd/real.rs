@@ -179,7 +179,8 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         } => {
             let c = calibrate(&rgb, &thermal, points.as_deref(), &calib.config()?)
                 .context("calibrating")?;
-            c.write(&out).with_context(|| format!("writing {}", out.display()))?;
+            c.write(&out)
+                .with_context(|| format!("writing {}", out.display()))?;
             println!(
                 "{}: {} pairs ({}), {} inliers, RMS reprojection error {:.3} px (max {:.3} px)",
                 out.display(),
