@@ -42,45 +42,14 @@ pub struct Args {
 }
 
 fn frames_of(input: &Path, work: &Path) -> Result<Vec<PathBuf>> {
+    use liquids_real::media::{decode_video, is_image, list_frames};
     if input.is_dir() {
-        let mut v: Vec<PathBuf> = std::fs::read_dir(input)
-            .with_context(|| format!("reading {}", input.display()))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| {
-                p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
-                    matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg")
-                })
-            })
-            .collect();
-        v.sort();
-        if v.is_empty() {
-            bail!("{}: no .png or .jpg frames", input.display());
-        }
-        return Ok(v);
+        return Ok(list_frames(input)?);
     }
-    let ext = input
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
-    if matches!(ext.as_str(), "png" | "jpg" | "jpeg") {
+    if is_image(input) {
         return Ok(vec![input.to_path_buf()]);
     }
-    std::fs::create_dir_all(work).with_context(|| format!("creating {}", work.display()))?;
-    let o = std::process::Command::new("ffmpeg")
-        .args(["-v", "error", "-nostdin", "-i"])
-        .arg(input)
-        .arg(work.join("%06d.png"))
-        .output()
-        .with_context(|| format!("{}: decoding a video needs ffmpeg", input.display()))?;
-    if !o.status.success() {
-        bail!(
-            "{}: ffmpeg could not decode it: {}",
-            input.display(),
-            String::from_utf8_lossy(&o.stderr).trim()
-        );
-    }
-    frames_of(work, work)
+    Ok(decode_video(input, work, false)?)
 }
 
 pub fn run(a: Args, _quiet: bool) -> Result<()> {
