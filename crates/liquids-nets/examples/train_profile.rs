@@ -27,10 +27,19 @@ fn main() {
         let y = m.trunk.convs[4].forward(h5.clone());
         let _ = y.sum().backward();
         let t2 = Instant::now();
+        let c = &m.trunk.convs[4];
+        let y = liquids_nets::fourier_conv::conv2d_same(
+            h5.clone(),
+            c.weight.val(),
+            c.bias.as_ref().map(|b| b.val()),
+        );
+        let _ = y.sum().backward();
+        let t3 = Instant::now();
         println!(
-            "deconv fwd+bwd {:.0} ms, 17x17 conv fwd+bwd {:.0} ms",
+            "deconv fwd+bwd {:.0} ms, 17x17 conv fwd+bwd {:.0} ms (library), {:.0} ms (Fourier)",
             (t1 - t0).as_secs_f64() * 1e3,
-            (t2 - t1).as_secs_f64() * 1e3
+            (t2 - t1).as_secs_f64() * 1e3,
+            (t3 - t2).as_secs_f64() * 1e3
         );
     }
     for i in 0..4 {

@@ -31,6 +31,28 @@ pub fn flush_denormals_everywhere() -> bool {
         .is_ok()
 }
 
+/// Keeps freed memory for reuse instead of handing it back to the kernel (glibc; elsewhere
+/// nothing). Returns whether the allocator took the settings.
+///
+/// A train step allocates and frees hundreds of tensors of 1-16 MB. glibc serves blocks over
+/// its (adaptive) mmap threshold with fresh `mmap`s and returns them with `munmap`, so every
+/// step page-faults its working set back in and zeroes it: in a profile of the 17x17
+/// convolution's forward and backward, page faults and the kernel's zeroing took over a
+/// third of the time. With the threshold at glibc's maximum (32 MiB) and trimming off, the
+/// same blocks are reused from the heap: the convolution took 50 instead of 135 ms, a CNN train
+/// step ~10 % less. Only the process's peak memory stays reserved.
+pub fn keep_freed_memory() -> bool {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: `mallopt` only changes glibc's allocation thresholds; called before the
+    // allocations it concerns, it has no effect on memory already handed out.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20) == 1
+            && libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX) == 1
+    }
+    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+    false
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

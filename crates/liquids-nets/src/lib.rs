@@ -8,6 +8,7 @@
 
 pub mod checkpoint;
 pub mod cpu;
+pub mod fourier_conv;
 pub mod inference;
 pub mod loss;
 pub mod model;

@@ -254,6 +254,25 @@ fn pool_argmax(
     let p = k / 2;
     let (oh, ow) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
     let mut idx = vec![0i64; n * c * oh * ow];
+    if k <= 8 {
+        idx.par_chunks_mut(oh * ow)
+            .zip(v.par_chunks(h * w))
+            .for_each_init(
+                || {
+                    (
+                        (vec![0f32; w], vec![0u32; w]),
+                        (
+                            vec![f32::NEG_INFINITY; w + 2 * p],
+                            vec![u32::MAX; w + 2 * p],
+                        ),
+                    )
+                },
+                |((colv, coly), (pv, py)), (dst, plane)| {
+                    small_window_argmax(plane, [h, w], k, s, (colv, coly), (pv, py), dst)
+                },
+            );
+        return (oh, ow, idx);
+    }
     idx.par_chunks_mut(oh * ow)
         .zip(v.par_chunks(h * w))
         .for_each_init(
@@ -286,6 +305,57 @@ fn pool_argmax(
             },
         );
     (oh, ow, idx)
+}
+
+/// [`pool_argmax`] of one `[h, w]` plane for windows of `k <= 8`: per output row, the
+/// maximum of each column over the window's rows (a pass over whole rows, branch-free so that
+/// the compiler vectorises it), then of those over each window's columns. First position in
+/// row-major order on ties, as the library and PyTorch: the earlier row wins, then the earlier
+/// column. `colv`, `coly` hold `w` entries; `pv`, `py` `w + 2 * (k / 2)` with -inf and
+/// `u32::MAX` in the `k / 2` entries at each end.
+#[allow(clippy::too_many_arguments)]
+fn small_window_argmax(
+    plane: &[f32],
+    [h, w]: [usize; 2],
+    k: usize,
+    s: usize,
+    (colv, coly): (&mut [f32], &mut [u32]),
+    (pv, py): (&mut [f32], &mut [u32]),
+    dst: &mut [i64],
+) {
+    let p = k / 2;
+    let ow = (w + 2 * p - k) / s + 1;
+    for (oy, out) in dst.chunks_mut(ow).enumerate() {
+        let y0 = (oy * s).saturating_sub(p);
+        let y1 = (oy * s + k - p).min(h);
+        colv.copy_from_slice(&plane[y0 * w..(y0 + 1) * w]);
+        coly.fill(y0 as u32);
+        for y in y0 + 1..y1 {
+            let row = &plane[y * w..(y + 1) * w];
+            let yy = y as u32;
+            let (colv, coly) = (&mut colv[..w], &mut coly[..w]);
+            for x in 0..w {
+                let (v, old) = (row[x], colv[x]);
+                let m = ((v > old) as u32).wrapping_neg();
+                colv[x] = old.max(v);
+                coly[x] = (yy & m) | (coly[x] & !m);
+            }
+        }
+        pv[p..p + w].copy_from_slice(colv);
+        py[p..p + w].copy_from_slice(coly);
+        for (ox, o) in out.iter_mut().enumerate() {
+            let a = ox * s;
+            let (mut bv, mut by, mut bx) = (pv[a], py[a], a as u32);
+            for x in a + 1..a + k {
+                let (v, y) = (pv[x], py[x]);
+                let m = (((v > bv) | ((v == bv) & (y < by))) as u32).wrapping_neg();
+                bv = if m != 0 { v } else { bv };
+                by = (y & m) | (by & !m);
+                bx = (x as u32 & m) | (bx & !m);
+            }
+            *o = (by as usize * w + bx as usize - p) as i64;
+        }
+    }
 }
 
 fn library_pool_relu(x: Tensor<4>, k: usize, s: usize) -> Tensor<4> {
@@ -418,10 +488,34 @@ impl Trunk {
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let mut x = x;
         for (i, c) in self.convs.iter().enumerate() {
-            x = pool_relu(c.forward(x), c.kernel_size[0], if i < 2 { 2 } else { 1 });
+            let k = c.kernel_size[0];
+            x = pool_relu(convolve(c, x), k, if i < 2 { 2 } else { 1 });
         }
         x
     }
+}
+
+/// Kernels from this size up are convolved through the DFT when training on the CPU.
+const FOURIER_FROM: usize = 9;
+
+/// One trunk convolution. Training on the CPU (a tracked input or weight on `flex`) takes
+/// large kernels (the 17x17 layer) through the DFT ([`crate::fourier_conv`]): the same
+/// convolution to float rounding, forward and backward in about a quarter of the library's
+/// time. Inference keeps the library's convolution, whose logits match PyTorch's.
+fn convolve(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    let k = c.kernel_size[0];
+    if k >= FOURIER_FROM
+        && c.kernel_size[1] == k
+        && (x.is_tracked() || c.weight.val().is_tracked())
+        && x.device().without_autodiff() == Device::flex()
+    {
+        return crate::fourier_conv::conv2d_same(
+            x,
+            c.weight.val(),
+            c.bias.as_ref().map(|b| b.val()),
+        );
+    }
+    c.forward(x)
 }
 
 /// The 16x16, stride-4 deconvolution back to the input size, cropped.
@@ -687,8 +781,14 @@ mod tests {
             (17, 1, 30, 40),
             (9, 2, 19, 23),
             (5, 2, 1, 1),
+            (5, 2, 20, 30),
+            (5, 1, 9, 13),
+            (17, 1, 12, 10),
         ] {
+            // Every other case on few levels, so that windows hold ties (as flat image regions
+            // do): both pools then pick the first maximum in row-major order.
             let x0 = Tensor::<4>::random([2, 3, h, w], Distribution::Normal(0.0, 1.0), &dev);
+            let x0 = if (h + w) % 2 == 0 { x0.round() } else { x0 };
             let (xa, xb) = (x0.clone().require_grad(), x0.require_grad());
             let ya = pool_relu(xa.clone() * 1.0, k, s);
             let yb = library_pool_relu(xb.clone() * 1.0, k, s);

@@ -45,8 +45,10 @@ enum Command {
 
 fn main() {
     // Denormal floats slow training several-fold once activations decay (measured: LSTM-CNN
-    // 1.25 -> 0.83 it/s by iteration 60); flush them, on every thread.
+    // 1.25 -> 0.83 it/s by iteration 60); flush them, on every thread. And keep freed tensor
+    // memory in the heap rather than returning it to the kernel after every step.
     liquids_nets::cpu::flush_denormals_everywhere();
+    liquids_nets::cpu::keep_freed_memory();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(a) => cmd::simulate::run(a, cli.quiet),
