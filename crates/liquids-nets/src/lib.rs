@@ -9,6 +9,7 @@
 pub mod checkpoint;
 pub mod cpu;
 pub mod fourier_conv;
+pub mod im2col;
 pub mod inference;
 pub mod loss;
 pub mod model;

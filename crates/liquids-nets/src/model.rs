@@ -495,27 +495,29 @@ impl Trunk {
     }
 }
 
-/// Kernels from this size up are convolved through the DFT when training on the CPU.
+/// Kernels from this size up are convolved through the DFT on the CPU.
 const FOURIER_FROM: usize = 9;
 
-/// One trunk convolution. Training on the CPU (a tracked input or weight on `flex`) takes
-/// large kernels (the 17x17 layer) through the DFT ([`crate::fourier_conv`]): the same
-/// convolution to float rounding, forward and backward in about a quarter of the library's
-/// time. Inference keeps the library's convolution, whose logits match PyTorch's.
+/// One trunk or feedback convolution (odd square kernel, stride 1, padding `k / 2`). On the
+/// CPU (`flex`) large kernels (the 17x17 layer) go through the DFT ([`crate::fourier_conv`]),
+/// the others through our im2col kernels ([`crate::im2col`]): the same convolution to float
+/// rounding (logits within ~1e-6 relative of the library's), forward and backward faster.
+/// Other devices take the library's convolution.
 fn convolve(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     let k = c.kernel_size[0];
-    if k >= FOURIER_FROM
+    let ours = k % 2 == 1
         && c.kernel_size[1] == k
-        && (x.is_tracked() || c.weight.val().is_tracked())
-        && x.device().without_autodiff() == Device::flex()
-    {
-        return crate::fourier_conv::conv2d_same(
-            x,
-            c.weight.val(),
-            c.bias.as_ref().map(|b| b.val()),
-        );
+        && c.stride == [1, 1]
+        && c.dilation == [1, 1]
+        && c.groups == 1
+        && x.device().without_autodiff() == Device::flex();
+    match &c.bias {
+        Some(b) if ours && k >= FOURIER_FROM => {
+            crate::fourier_conv::conv2d_same(x, c.weight.val(), Some(b.val()))
+        }
+        Some(b) if ours && k > 1 => crate::im2col::conv2d_same(x, c.weight.val(), b.val()),
+        _ => c.forward(x),
     }
-    c.forward(x)
 }
 
 /// The 16x16, stride-4 deconvolution back to the input size, cropped.
@@ -638,7 +640,7 @@ impl LstmCnn {
     fn feedback(&self, y: Tensor<4>) -> Tensor<4> {
         let mut y = y;
         for (i, c) in self.recur.iter().enumerate() {
-            y = pool_relu(c.forward(y), 5, if i < 2 { 2 } else { 1 });
+            y = pool_relu(convolve(c, y), 5, if i < 2 { 2 } else { 1 });
         }
         y
     }
