@@ -2,7 +2,7 @@
 //! `cargo run --release -p liquids-nets --example train_profile`
 use std::time::Instant;
 
-use burn::optim::{AdamConfig, GradientsParams, Optimizer};
+use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Distribution, Int, Tensor};
 use liquids_nets::loss::{weighted_loss, LossWeights};
 use liquids_nets::{Net, NetConfig};

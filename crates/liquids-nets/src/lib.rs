@@ -14,6 +14,7 @@ pub mod inference;
 pub mod loss;
 pub mod model;
 pub mod npy;
+pub mod pool;
 pub mod training;
 pub mod weights;
 

@@ -87,7 +87,7 @@ pub fn write(path: &Path, w: &Weights, metadata: HashMap<String, String>) -> Res
     let mut head = serde_json::to_string(&serde_json::Value::Object(header))
         .unwrap_or_default()
         .into_bytes();
-    while head.len() % 8 != 0 {
+    while !head.len().is_multiple_of(8) {
         head.push(b' ');
     }
     let mut out = Vec::with_capacity(8 + head.len() + offset);
