@@ -53,6 +53,32 @@ pub fn keep_freed_memory() -> bool {
     false
 }
 
+/// A CPU (`flex`) tensor with a contiguous `f32` layout (a copy only when it is not one
+/// already), and its shape; read it with [`f32_values`].
+pub(crate) fn contiguous_f32(t: &burn_flex::FlexTensor) -> (burn_flex::FlexTensor, Vec<usize>) {
+    let shape = t.layout().shape().to_vec();
+    let t = t.to_contiguous();
+    if t.as_slice::<f32>().is_some() {
+        return (t, shape);
+    }
+    let v = t
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap_or_default();
+    (flex_tensor(v, shape.clone()), shape)
+}
+
+/// The values of a tensor from [`contiguous_f32`].
+pub(crate) fn f32_values(t: &burn_flex::FlexTensor) -> &[f32] {
+    t.as_slice::<f32>().unwrap_or(&[])
+}
+
+/// A CPU tensor of `shape` holding `v`.
+pub(crate) fn flex_tensor(v: Vec<f32>, shape: Vec<usize>) -> burn_flex::FlexTensor {
+    burn_flex::FlexTensor::from_data(burn::tensor::TensorData::new(v, shape))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

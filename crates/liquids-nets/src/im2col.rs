@@ -17,9 +17,11 @@ use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, Flex};
-use burn::tensor::{Tensor, TensorData};
+use burn::tensor::Tensor;
 use burn_flex::FlexTensor;
 use rayon::prelude::*;
+
+use crate::cpu::{contiguous_f32 as contiguous, f32_values as slice, flex_tensor as flex};
 
 /// Columns of output rows `rows` of one image `[c, h, w]` for a `k x k` kernel with padding
 /// `p`, stride 1: `col[(ci k + i) k + j][(y - rows.start) w + x] = image[ci][y + i - p][x + j - p]`
@@ -244,30 +246,6 @@ fn sum(v: &[f32]) -> f32 {
         }
     }
     acc.iter().sum::<f32>() + chunks.remainder().iter().sum::<f32>()
-}
-
-/// `t` with a contiguous `f32` layout (a copy only when it is not one already) and its shape.
-fn contiguous(t: &FlexTensor) -> (FlexTensor, Vec<usize>) {
-    let shape = t.layout().shape().to_vec();
-    let t = t.to_contiguous();
-    if t.as_slice::<f32>().is_some() {
-        return (t, shape);
-    }
-    let v = t
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap_or_default();
-    (flex(v, shape.clone()), shape)
-}
-
-/// The values of a tensor from [`contiguous`].
-fn slice(t: &FlexTensor) -> &[f32] {
-    t.as_slice::<f32>().unwrap_or(&[])
-}
-
-fn flex(v: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
-    FlexTensor::from_data(TensorData::new(v, shape))
 }
 
 fn dims4(s: &[usize]) -> [usize; 4] {

@@ -10,7 +10,7 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, Flex};
 use burn::tensor::activation::relu;
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor};
 use burn_flex::FlexTensor;
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -38,21 +38,10 @@ pub trait PoolRelu: Backend {
     fn pool_relu(x: FloatTensor<Self>, k: usize, s: usize) -> FloatTensor<Self>;
 }
 
-/// The values of a flex tensor as contiguous `f32` (a copy only when they are not) and its
-/// dimensions.
+/// The values of a flex tensor as contiguous `f32` and its dimensions.
 fn flex_values(t: &FlexTensor) -> (FlexTensor, [usize; 4]) {
-    let d = t.layout().shape().to_vec();
-    let dims = [d[0], d[1], d[2], d[3]];
-    let t = t.to_contiguous();
-    if t.as_slice::<f32>().is_some() {
-        return (t, dims);
-    }
-    let v = t
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap_or_default();
-    (FlexTensor::from_data(TensorData::new(v, d)), dims)
+    let (t, d) = crate::cpu::contiguous_f32(t);
+    (t, [d[0], d[1], d[2], d[3]])
 }
 
 fn out_dims([n, c, h, w]: [usize; 4], k: usize, s: usize) -> [usize; 4] {
@@ -64,7 +53,7 @@ impl PoolRelu for Flex {
     fn pool_relu(x: FlexTensor, k: usize, s: usize) -> FlexTensor {
         let (x, dims) = flex_values(&x);
         let out = pool_relu_values(x.as_slice::<f32>().unwrap_or(&[]), dims, k, s);
-        FlexTensor::from_data(TensorData::new(out, out_dims(dims, k, s).to_vec()))
+        crate::cpu::flex_tensor(out, out_dims(dims, k, s).to_vec())
     }
 }
 
@@ -100,7 +89,7 @@ impl Backward<Flex, 1> for PoolReluBackward {
                     }
                 }
             });
-        let dx = FlexTensor::from_data(TensorData::new(dx, ops.state.input.to_vec()));
+        let dx = crate::cpu::flex_tensor(dx, ops.state.input.to_vec());
         grads.register::<Flex>(node.id, dx);
     }
 }
@@ -132,7 +121,7 @@ impl<C: CheckpointStrategy> PoolRelu for Autodiff<Flex, C> {
                             }
                         }
                     });
-                let out = FlexTensor::from_data(TensorData::new(out, vec![n, c, oh, ow]));
+                let out = crate::cpu::flex_tensor(out, vec![n, c, oh, ow]);
                 let state = PoolState {
                     to: to.into(),
                     input,
