@@ -269,22 +269,10 @@ fn overlap_add<const D: usize>(x: Tensor<D>, axis: usize, tiles: usize, t: usize
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::max_abs_diff as max_abs;
     use burn::tensor::module::conv2d;
     use burn::tensor::ops::ConvOptions;
     use burn::tensor::Distribution;
-
-    fn max_abs(a: Tensor<4>, b: Tensor<4>) -> (f32, f32) {
-        let (a, b) = (
-            a.into_data().try_into_vec::<f32>().unwrap(),
-            b.into_data().try_into_vec::<f32>().unwrap(),
-        );
-        let scale = b.iter().fold(0f32, |m, v| m.max(v.abs()));
-        let err = a
-            .iter()
-            .zip(&b)
-            .fold(0f32, |m, (x, y)| m.max((x - y).abs()));
-        (err, scale)
-    }
 
     #[test]
     fn the_fourier_convolution_equals_the_direct_one_in_values_and_gradients() {

@@ -356,23 +356,10 @@ pub fn conv2d_same(x: Tensor<4>, weight: Tensor<4>, bias: Tensor<1>) -> Tensor<4
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::max_abs_diff as max_abs;
     use burn::tensor::module::conv2d;
     use burn::tensor::ops::ConvOptions;
     use burn::tensor::{Device, Distribution};
-
-    fn max_abs(a: Tensor<4>, b: Tensor<4>) -> (f32, f32) {
-        let (a, b) = (
-            a.into_data().try_into_vec::<f32>().unwrap(),
-            b.into_data().try_into_vec::<f32>().unwrap(),
-        );
-        assert_eq!(a.len(), b.len());
-        let scale = b.iter().fold(0f32, |m, v| m.max(v.abs()));
-        let err = a
-            .iter()
-            .zip(&b)
-            .fold(0f32, |m, (x, y)| m.max((x - y).abs()));
-        (err, scale)
-    }
 
     #[test]
     fn the_im2col_convolution_equals_the_library_in_values_and_gradients() {

@@ -66,3 +66,24 @@ pub(crate) fn io_err(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> E
         source,
     }
 }
+
+/// Helpers shared by the unit tests of our CPU kernels.
+#[cfg(test)]
+pub(crate) mod testing {
+    use burn::tensor::Tensor;
+
+    /// `(max |a - b|, max |b|)` over two tensors of the same shape.
+    pub fn max_abs_diff<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> (f32, f32) {
+        let (a, b) = (
+            a.into_data().try_into_vec::<f32>().unwrap(),
+            b.into_data().try_into_vec::<f32>().unwrap(),
+        );
+        assert_eq!(a.len(), b.len());
+        let scale = b.iter().fold(0f32, |m, v| m.max(v.abs()));
+        let err = a
+            .iter()
+            .zip(&b)
+            .fold(0f32, |m, (x, y)| m.max((x - y).abs()));
+        (err, scale)
+    }
+}
