@@ -482,6 +482,38 @@ fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
         None,
     );
     assert!(o.status.success(), "{}", stderr(&o));
+    // The CPU kernels give the same weights whatever the thread count.
+    let weights = |r: &Path| std::fs::read(r.join("checkpoints/00000002/weights.safetensors"));
+    for threads in ["1", "3"] {
+        let again = d.path().join(format!("run-{threads}"));
+        let o = liquids(
+            &[
+                "train",
+                "--model",
+                "lstm",
+                "--task",
+                "detection",
+                "--dataset",
+                ds.to_str().unwrap(),
+                "--split",
+                "e1",
+                "--iterations",
+                "2",
+                "--unroll",
+                "3",
+                "--batch",
+                "1",
+                "--out",
+                again.to_str().unwrap(),
+            ],
+            Some(threads),
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(
+            weights(&again).unwrap() == weights(&run).unwrap(),
+            "{threads} threads changed the trained weights"
+        );
+    }
     let pred = d.path().join("pred");
     let o = liquids(
         &[
