@@ -329,6 +329,7 @@ impl Qualitative {
             let p = p.to_path_buf();
             move |source| Error::Io { path: p, source }
         };
+        prune_videos(&self.out.join("videos"), &self.video_ids)?;
         let dir = self.out.join("selected");
         if dir.exists() {
             std::fs::remove_dir_all(&dir).map_err(io(&dir))?;
@@ -373,6 +374,30 @@ impl Qualitative {
             grid,
         })
     }
+}
+
+/// Removes from `dir` the videos (`<id>.mp4`) and frame folders (`<id>/`) of sequences not in
+/// `keep`: what an earlier evaluation into the same directory left for sequences this one did
+/// not film. Other files, and the hidden work folders, stay.
+fn prune_videos(dir: &Path, keep: &BTreeSet<String>) -> Result<()> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    for e in entries.flatten() {
+        let path = e.path();
+        let name = e.file_name().to_string_lossy().into_owned();
+        let id = name.strip_suffix(".mp4").unwrap_or(&name);
+        let ours = path.is_dir() || name.ends_with(".mp4");
+        if ours && !name.starts_with('.') && !keep.contains(id) {
+            let gone = if path.is_dir() {
+                std::fs::remove_dir_all(&path)
+            } else {
+                std::fs::remove_file(&path)
+            };
+            gone.map_err(|source| Error::Io { path, source })?;
+        }
+    }
+    Ok(())
 }
 
 /// Encodes `img` as PNG and writes it atomically.
@@ -489,6 +514,29 @@ pub fn compose_grid(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_smaller_rerun_removes_the_videos_it_did_not_make() {
+        let d = tempfile::tempdir().unwrap();
+        let v = d.path().join("videos");
+        for f in ["s1.mp4", "s2.mp4", "notes.txt"] {
+            std::fs::create_dir_all(&v).unwrap();
+            std::fs::write(v.join(f), b"x").unwrap();
+        }
+        for dir in ["s3", ".s4.frames"] {
+            std::fs::create_dir_all(v.join(dir)).unwrap();
+        }
+        let keep: BTreeSet<String> = ["s1".to_string()].into();
+        prune_videos(&v, &keep).unwrap();
+        let mut left: Vec<String> = std::fs::read_dir(&v)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        left.sort();
+        assert_eq!(left, [".s4.frames", "notes.txt", "s1.mp4"]);
+        // No videos folder at all: nothing to do.
+        prune_videos(&d.path().join("none"), &keep).unwrap();
+    }
 
     #[test]
     fn the_choice_is_the_frame_with_the_most_liquid() {

@@ -10,7 +10,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for arg in std::env::args().skip(1) {
         let mut cfg = DamBreakConfig::default();
         for kv in arg.split(',') {
-            let (k, v) = kv.split_once('=').ok_or(format!("'{kv}': expected name=value"))?;
+            let (k, v) = kv
+                .split_once('=')
+                .ok_or(format!("'{kv}': expected name=value"))?;
             let v: f32 = v.parse().map_err(|e| format!("'{kv}': {e}"))?;
             match k {
                 "cf" => cfg.solver.wall_friction = v,
