@@ -6,6 +6,11 @@
 //! python torch_nets.py check --model mfcnn --window 4 --weights DIR/mfcnn.safetensors ...
 //! python torch_nets.py check --model lstm --layers 3 --weights DIR/lstm.safetensors ...
 //! ```
+//!
+//! With `--size H W` the input is `H x W` (default 36 x 44); with `--weights FILE` (repeated,
+//! one per model: our `weights.safetensors` or torch_nets.py's) the named models use those
+//! trained weights, their configuration read from the file (`torch_nets.py check` then needs
+//! the matching `--window` / `--layers`).
 
 use std::path::PathBuf;
 
@@ -13,7 +18,21 @@ use burn::tensor::{Device, Distribution, Tensor};
 use liquids_nets::{checkpoint, npy, ModelKind, Net, NetConfig};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let dir = PathBuf::from(std::env::args().nth(1).ok_or("usage: export DIR")?);
+    let usage = "usage: export DIR [--size H W] [--weights FILE]...";
+    let mut args = std::env::args().skip(1);
+    let dir = PathBuf::from(args.next().ok_or(usage)?);
+    let (mut h, mut w) = (36, 44);
+    let mut trained = Vec::new();
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--size" => {
+                h = args.next().ok_or(usage)?.parse()?;
+                w = args.next().ok_or(usage)?.parse()?;
+            }
+            "--weights" => trained.push(PathBuf::from(args.next().ok_or(usage)?)),
+            _ => return Err(usage.into()),
+        }
+    }
     std::fs::create_dir_all(&dir)?;
     let dev = Device::flex();
     dev.seed(7);
@@ -46,10 +65,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             },
         ),
     ] {
-        let net = cfg.init(&dev);
+        let mut net = cfg.init(&dev);
+        for path in &trained {
+            let loaded = checkpoint::load(path, None, None, &dev)?;
+            if loaded.kind() == cfg.kind {
+                println!("{name}: weights of {}", path.display());
+                net = loaded;
+            }
+        }
         let (shape, logits): (Vec<usize>, Tensor<4>) = match &net {
             Net::Cnn(m) => {
-                let x = Tensor::<4>::random([2, 3, 36, 44], Distribution::Default, &dev);
+                let x = Tensor::<4>::random([2, 3, h, w], Distribution::Default, &dev);
                 npy::write(
                     &dir.join(format!("{name}.input.npy")),
                     &x.dims(),
@@ -59,7 +85,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 (y.dims().to_vec(), y)
             }
             Net::MfCnn(m) => {
-                let x = Tensor::<5>::random([1, 4, 3, 36, 44], Distribution::Default, &dev);
+                let x = Tensor::<5>::random([1, m.window(), 3, h, w], Distribution::Default, &dev);
                 npy::write(
                     &dir.join(format!("{name}.input.npy")),
                     &x.dims(),
@@ -69,7 +95,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 (y.dims().to_vec(), y)
             }
             Net::Lstm(m) => {
-                let x = Tensor::<5>::random([3, 2, 3, 36, 44], Distribution::Default, &dev);
+                let x = Tensor::<5>::random([3, 2, 3, h, w], Distribution::Default, &dev);
                 npy::write(
                     &dir.join(format!("{name}.input.npy")),
                     &x.dims(),
