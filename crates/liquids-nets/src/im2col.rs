@@ -1,15 +1,16 @@
 //! The trunk's and the feedback's 5x5 convolutions on the CPU: im2col and one matrix product
-//! per image, forward and backward, as a burn backend extension with its own backward pass.
+//! per chunk of output rows, forward and backward, as a burn backend extension with its own
+//! backward pass.
 //!
-//! burn flex computes the same algorithm, but its im2col walks the tensor element by element
-//! and its backward builds the columns twice; ours copies whole shifted rows (memcpy speed) and
-//! calls the AVX-512 `gemm` kernels directly. Measured forward + backward
-//! (`cargo run --release -p liquids-nets --example layers`): 32 -> 32 channels at 76x100,
-//! batch 4, 76 -> 55 ms; 3 -> 32 at 152x200 (the first layer) 46 -> 21 ms; the LSTM-CNN's
-//! 20 -> 20 feedback at 76x100, batch 1, 12.5 -> 8 ms. Results equal the library's to float
-//! rounding (same sums; the input gradient bit for bit in our tests). Deterministic whatever
-//! the thread count: the matrix products split only rows and columns, the images accumulate
-//! in order, and the column-to-image sums are per channel.
+//! burn flex computes the same algorithm, but its im2col walks the tensor element by element;
+//! ours copies whole shifted rows (memcpy speed) into chunks of at most 32 MB and calls the
+//! AVX-512 `gemm` kernels directly. Measured (`cargo run --release -p liquids-nets --example
+//! layers`, library -> ours): the first layer (3 -> 32 at 300x400) at inference 21 -> 11 ms;
+//! forward + backward at batch 4, 3 -> 32 at 152x200 44 -> 38 ms, 32 -> 32 at 76x100 80 -> 60
+//! ms; the LSTM-CNN's first feedback (2 -> 20 at 152x200) 8.2 -> 4.2 ms. Results equal the
+//! library's to float rounding (the same sums; tested). Deterministic whatever the thread
+//! count: the matrix products split only rows and columns, images and chunks accumulate in
+//! order, and the column-to-image sums are per channel.
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
