@@ -105,19 +105,19 @@ impl<C: CheckpointStrategy> PoolRelu for Autodiff<Flex, C> {
                 let (v, input) = flex_values(x.primitive());
                 let v = v.as_slice::<f32>().unwrap_or(&[]);
                 let [n, c, h, w] = input;
-                let (oh, ow, idx) = pool_argmax(v, input, k, s);
+                let (oh, ow, mut to) = pool_argmax(v, input, k, s);
                 let mut out = vec![0f32; n * c * oh * ow];
-                let mut to = vec![u32::MAX; n * c * oh * ow];
+                // The maxima's values; where the ReLU cuts one, its gradient goes nowhere.
                 out.par_chunks_mut(oh * ow)
                     .zip(to.par_chunks_mut(oh * ow))
-                    .zip(idx.par_chunks(oh * ow))
                     .zip(v.par_chunks(h * w))
-                    .for_each(|(((o, t), idx), plane)| {
-                        for ((o, t), &i) in o.iter_mut().zip(t.iter_mut()).zip(idx) {
-                            let m = plane[i as usize];
+                    .for_each(|((o, t), plane)| {
+                        for (o, t) in o.iter_mut().zip(t.iter_mut()) {
+                            let m = plane[*t as usize];
                             if m > 0.0 {
                                 *o = m;
-                                *t = i as u32;
+                            } else {
+                                *t = u32::MAX;
                             }
                         }
                     });
@@ -207,10 +207,10 @@ fn pool_argmax(
     [n, c, h, w]: [usize; 4],
     k: usize,
     s: usize,
-) -> (usize, usize, Vec<i64>) {
+) -> (usize, usize, Vec<u32>) {
     let p = k / 2;
     let (oh, ow) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
-    let mut idx = vec![0i64; n * c * oh * ow];
+    let mut idx = vec![0u32; n * c * oh * ow];
     if k <= 8 {
         idx.par_chunks_mut(oh * ow)
             .zip(v.par_chunks(h * w))
@@ -256,7 +256,7 @@ fn pool_argmax(
                     window_argmax(h, k, s, |i| rows[i * ow + x].0, col, scratch);
                     for (y, e) in col.iter().enumerate() {
                         let r = e.1 as usize;
-                        dst[y * ow + x] = (r * w + rows[r * ow + x].1 as usize) as i64;
+                        dst[y * ow + x] = (r * w + rows[r * ow + x].1 as usize) as u32;
                     }
                 }
             },
@@ -278,7 +278,7 @@ fn small_window_argmax(
     s: usize,
     (colv, coly): (&mut [f32], &mut [u32]),
     (pv, py): (&mut [f32], &mut [u32]),
-    dst: &mut [i64],
+    dst: &mut [u32],
 ) {
     let p = k / 2;
     let ow = (w + 2 * p - k) / s + 1;
@@ -310,7 +310,7 @@ fn small_window_argmax(
                 by = (y & m) | (by & !m);
                 bx = (x as u32 & m) | (bx & !m);
             }
-            *o = (by as usize * w + bx as usize - p) as i64;
+            *o = (by as usize * w + bx as usize - p) as u32;
         }
     }
 }
@@ -411,8 +411,6 @@ fn pool_relu_values(v: &[f32], [n, c, h, w]: [usize; 4], k: usize, s: usize) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::tensor::module::max_pool2d;
-    use burn::tensor::ops::MaxPoolOptions;
     use burn::tensor::Distribution;
 
     #[test]
@@ -482,12 +480,7 @@ mod tests {
             (5, 2, 1, 1),
         ] {
             let x = Tensor::<4>::random([2, 3, h, w], Distribution::Normal(0.0, 1.0), &dev);
-            let want = relu(max_pool2d(
-                x.clone(),
-                MaxPoolOptions::new([k, k])
-                    .with_stride([s, s])
-                    .with_padding([k / 2, k / 2]),
-            ));
+            let want = library_pool_relu(x.clone(), k, s);
             let got = pool_relu(x, k, s);
             assert_eq!(got.dims(), want.dims(), "k {k} s {s} {h}x{w}");
             let (a, b) = (

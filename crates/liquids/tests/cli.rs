@@ -458,34 +458,7 @@ fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
     let o = liquids(&["dataset", "verify", ds.to_str().unwrap()], None);
     assert!(o.status.success(), "{}", stderr(&o));
     // Fine-tune an LSTM-CNN on it, then predict the side-by-side video of the sequence.
-    let run = d.path().join("run");
-    let o = liquids(
-        &[
-            "train",
-            "--model",
-            "lstm",
-            "--task",
-            "detection",
-            "--dataset",
-            ds.to_str().unwrap(),
-            "--split",
-            "e1",
-            "--iterations",
-            "2",
-            "--unroll",
-            "3",
-            "--batch",
-            "1",
-            "--out",
-            run.to_str().unwrap(),
-        ],
-        None,
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    // The CPU kernels give the same weights whatever the thread count.
-    let weights = |r: &Path| std::fs::read(r.join("checkpoints/00000002/weights.safetensors"));
-    for threads in ["1", "3"] {
-        let again = d.path().join(format!("run-{threads}"));
+    let train = |out: &Path, threads: Option<&str>| {
         let o = liquids(
             &[
                 "train",
@@ -504,13 +477,20 @@ fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
                 "--batch",
                 "1",
                 "--out",
-                again.to_str().unwrap(),
+                out.to_str().unwrap(),
             ],
-            Some(threads),
+            threads,
         );
         assert!(o.status.success(), "{}", stderr(&o));
+        std::fs::read(out.join("checkpoints/00000002/weights.safetensors")).unwrap()
+    };
+    let run = d.path().join("run");
+    let weights = train(&run, None);
+    // The CPU kernels give the same weights whatever the thread count.
+    for threads in ["1", "3"] {
+        let again = train(&d.path().join(format!("run-{threads}")), Some(threads));
         assert!(
-            weights(&again).unwrap() == weights(&run).unwrap(),
+            again == weights,
             "{threads} threads changed the trained weights"
         );
     }
