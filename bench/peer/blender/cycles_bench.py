@@ -275,7 +275,10 @@ def build_scene(args):
     bg = nt.nodes.new("ShaderNodeBackground")
     env = nt.nodes.new("ShaderNodeTexEnvironment")
     env.projection = "EQUIRECTANGULAR"
-    env.image = bpy.data.images.load(os.path.join(scene_dir, "env.png"))
+    # An HDR panorama is exported as env.exr (linear radiance, exposure applied), an 8-bit one
+    # as env.png; scene.json names it (older exports have no "environment": env.png).
+    env_file = sj.get("environment", {}).get("image", "env.png")
+    env.image = bpy.data.images.load(os.path.join(scene_dir, env_file))
     bg.inputs["Strength"].default_value = 1.0
     nt.links.new(env.outputs["Color"], bg.inputs["Color"])
     nt.links.new(bg.outputs["Background"], wout.inputs["Surface"])

@@ -3,6 +3,7 @@
 
 use std::str::FromStr;
 
+use liquids_render::background::{Builtin, Photo};
 use liquids_render::camera::View;
 use liquids_render::texture::{BOWL_TEXTURES, CUP_TEXTURES};
 use liquids_scene::{ContainerKind, SceneConfig, Trajectory};
@@ -52,11 +53,14 @@ pub struct DatasetConfig {
 pub struct GridConfig {
     /// View names, or `["all"]` for the 48.
     pub views: Vec<String>,
-    /// Built-in background videos (0..7).
-    pub backgrounds: Vec<usize>,
-    /// Built-in panoramas (0..7), or empty: the panorama with the background's number (the
-    /// original paired each video with its photo sphere).
-    pub envs: Vec<usize>,
+    /// Built-in backgrounds: procedural lab-wall videos by number (0..7) and photographic
+    /// backgrounds by a real panorama's name (`"courtyard"`); a list may mix them.
+    pub backgrounds: Vec<Builtin>,
+    /// Built-in panoramas: procedural rooms by number (0..7), real ones by name; or empty: the
+    /// panorama with the background's number or name (the original paired each video with its
+    /// photo sphere). A photographic background always comes with its own panorama, so that
+    /// backdrop and reflections agree; the others draw from this list.
+    pub envs: Vec<Builtin>,
     /// Cup textures (0..6).
     pub cup_textures: Vec<usize>,
     /// Bowl textures (0..6).
@@ -87,9 +91,13 @@ impl DatasetConfig {
                 spp: 4,
                 grid: GridConfig {
                     views: vec!["all".into()],
-                    backgrounds: (0..8).collect(),
-                    envs: vec![],
-                    // The paper's 6 of each (165,888 renders per simulation).
+                    // The paper's 8 videos, and 8 photographic backgrounds beside them; its 8
+                    // photo spheres are the 8 real panoramas.
+                    backgrounds: Builtin::all(),
+                    envs: Builtin::photos(),
+                    // The paper's 6 of each (its grid, 8 videos each with its panorama, had
+                    // 165,888 renders per simulation; with the photographic backgrounds and
+                    // real panoramas ours has 1,492,992).
                     cup_textures: (0..6).collect(),
                     bowl_textures: (0..6).collect(),
                     iors: vec![1.1, 1.2, 1.33],
@@ -126,8 +134,8 @@ impl DatasetConfig {
                     ]
                     .map(String::from)
                     .to_vec(),
-                    backgrounds: (0..8).collect(),
-                    envs: vec![],
+                    backgrounds: Builtin::all(),
+                    envs: Builtin::photos(),
                     cup_textures: (0..7).collect(),
                     bowl_textures: (0..7).collect(),
                     iors: vec![1.1, 1.2, 1.33],
@@ -263,13 +271,24 @@ impl DatasetConfig {
             }
             Ok(())
         };
-        check(
-            "grid.backgrounds",
-            &g.backgrounds,
-            liquids_render::background::BUILTIN,
-        )?;
+        let check_builtins = |name: &'static str, v: &[Builtin]| -> Result<()> {
+            if v.is_empty() || v.iter().any(|b| !b.is_valid()) {
+                let list: Vec<String> = v.iter().map(|b| b.to_string()).collect();
+                return Err(bad(
+                    name,
+                    format!("[{}]", list.join(", ")),
+                    &format!(
+                        "must be a non-empty list of 0..{} and real panorama names ({})",
+                        liquids_render::background::BUILTIN - 1,
+                        Photo::names()
+                    ),
+                ));
+            }
+            Ok(())
+        };
+        check_builtins("grid.backgrounds", &g.backgrounds)?;
         if !g.envs.is_empty() {
-            check("grid.envs", &g.envs, liquids_render::background::BUILTIN)?;
+            check_builtins("grid.envs", &g.envs)?;
         }
         check("grid.cup_textures", &g.cup_textures, CUP_TEXTURES.len())?;
         check("grid.bowl_textures", &g.bowl_textures, BOWL_TEXTURES.len())?;
@@ -320,8 +339,13 @@ const TOML_HELP: &str = "\
 # test_share      share of simulations held out, whole, for the test sets
 # [grid]          the sets each sequence's render variables are drawn from, uniformly:
 #   views         names AZIMUTH-ELEVATION-DISTANCE, or [\"all\"] for the 48
-#   backgrounds   built-in background videos 0..7
-#   envs          built-in panoramas 0..7; [] pairs each background with the panorama of its number
+#   backgrounds   built-in backgrounds: 0..7 procedural lab-wall videos, and the real panoramas
+#                 city courtyard forest interior night studio sunrise sunset as photographic
+#                 backgrounds (the panorama as the camera sees it, panning, people passing);
+#                 a list may mix them: [0, 3, \"courtyard\"]
+#   envs          built-in panoramas: 0..7 procedural rooms and the eight real names; []
+#                 pairs each background with the panorama of its number or name; a
+#                 photographic background always comes with its own panorama
 #   cup_textures, bowl_textures   0..6
 #   iors          indices of refraction; reflectivities: 0.2 (normal) and/or 0.0 (none)
 
@@ -344,10 +368,19 @@ impl Resolved {
     /// Number of distinct renders per simulation (with and without liquid).
     pub fn grid_size(&self) -> u64 {
         let g = &self.grid;
+        // (background, panorama) pairs: a photographic background brings its own panorama,
+        // a video is paired with each of `envs` (or its own number's when empty).
         let envs = if g.envs.is_empty() { 1 } else { g.envs.len() };
+        let pairs: usize = g
+            .backgrounds
+            .iter()
+            .map(|b| match b {
+                Builtin::Photo(_) => 1,
+                Builtin::Procedural(_) => envs,
+            })
+            .sum();
         (self.views.len()
-            * g.backgrounds.len()
-            * envs
+            * pairs
             * g.cup_textures.len()
             * g.bowl_textures.len()
             * g.iors.len()
@@ -394,10 +427,21 @@ mod tests {
     use super::*;
 
     #[test]
-    fn presets_resolve_and_the_paper_grid_has_165888_renders() {
-        let p = DatasetConfig::preset("paper").unwrap().resolve().unwrap();
+    fn presets_resolve_and_the_original_paper_grid_has_165888_renders() {
+        let mut paper = DatasetConfig::preset("paper").unwrap();
+        let p = paper.resolve().unwrap();
         assert_eq!(p.scenes.len(), 81);
-        assert_eq!(p.grid_size(), 165_888);
+        // 48 views x (8 videos x 8 real panoramas + 8 photographic backgrounds with their own)
+        // x 6 x 6 textures x 3 iors x 2 reflectivities x liquid or not.
+        assert_eq!(p.grid_size(), 48 * (8 * 8 + 8) * 6 * 6 * 3 * 2 * 2);
+        // The paper's own grid: 8 videos, each with its panorama.
+        paper.grid.backgrounds = (0..8).map(Builtin::Procedural).collect();
+        paper.grid.envs = vec![];
+        assert_eq!(paper.resolve().unwrap().grid_size(), 165_888);
+        let mut mixed = paper.clone();
+        mixed.grid.backgrounds = vec![Builtin::Procedural(2), Builtin::Photo(Photo::Night)];
+        mixed.grid.envs = vec![Builtin::Photo(Photo::Forest), Builtin::Procedural(5)];
+        assert_eq!(mixed.resolve().unwrap().grid_size(), 165_888 / 8 * 3);
         let q = DatasetConfig::preset("quick").unwrap().resolve().unwrap();
         assert_eq!(q.scenes.len(), 3);
         assert!(DatasetConfig::preset("huge").is_err());

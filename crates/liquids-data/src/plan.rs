@@ -1,7 +1,7 @@
 //! The plan of a dataset: its simulations and sequences with every variable, derived from the
 //! configuration alone, and the experiment splits. This is what `dataset.json` holds.
 
-use liquids_render::background::Source;
+use liquids_render::background::Builtin;
 use liquids_render::camera::{Azimuth, Distance, Elevation, View};
 use liquids_render::RenderConfig;
 use liquids_sim::SimConfig;
@@ -122,10 +122,10 @@ pub struct SequenceEntry {
     pub sim: String,
     /// Camera view.
     pub view: View,
-    /// Built-in background video.
-    pub background: usize,
-    /// Built-in panorama.
-    pub env: usize,
+    /// Built-in background (a number: procedural video; a name: photographic).
+    pub background: Builtin,
+    /// Built-in panorama (a number: procedural room; a name: real panorama).
+    pub env: Builtin,
     /// Cup texture.
     pub cup_texture: usize,
     /// Bowl texture.
@@ -145,8 +145,8 @@ impl SequenceEntry {
     pub fn render_config(&self, cfg: &DatasetConfig) -> RenderConfig {
         RenderConfig {
             view: self.view,
-            background: Source::Builtin(self.background),
-            env: Source::Builtin(self.env),
+            background: self.background.into(),
+            env: self.env.into(),
             cup_texture: self.cup_texture,
             bowl_texture: self.bowl_texture,
             ior: self.ior,
@@ -239,6 +239,12 @@ pub fn plan(cfg: &DatasetConfig) -> Result<DatasetJson> {
                 background
             } else {
                 pick(&mut rng, &g.envs)
+            };
+            // A photographic background comes with its own panorama (backdrop and
+            // reflections agree).
+            let env = match background {
+                Builtin::Photo(_) => background,
+                Builtin::Procedural(_) => env,
             };
             let cup_texture = pick(&mut rng, &g.cup_textures);
             let bowl_texture = pick(&mut rng, &g.bowl_textures);
@@ -361,6 +367,30 @@ mod tests {
         // Negatives are about the configured share.
         let neg = a.sequences.iter().filter(|s| !s.liquid).count() as f64 / 10_122.0;
         assert!((neg - 0.1).abs() < 0.02, "{neg}");
+        // Photographic backgrounds bring their own panorama; videos draw a real one; all 16
+        // backgrounds and 8 panoramas occur.
+        let mut backgrounds = std::collections::BTreeSet::new();
+        let mut envs = std::collections::BTreeSet::new();
+        for s in &a.sequences {
+            match s.background {
+                Builtin::Photo(_) => assert_eq!(s.env, s.background, "{}", s.id),
+                Builtin::Procedural(_) => {
+                    assert!(matches!(s.env, Builtin::Photo(_)), "{}", s.id)
+                }
+            }
+            backgrounds.insert(s.background);
+            envs.insert(s.env);
+        }
+        assert_eq!((backgrounds.len(), envs.len()), (16, 8));
+        // Older plans, with numbers, still read.
+        let old = r#"{"id":"s000001","sim":"x","view":"s-level-mid","background":3,"env":5,
+            "cup_texture":0,"bowl_texture":0,"ior":1.33,"reflectivity":0.2,"liquid":true,
+            "splits":{}}"#;
+        let e: SequenceEntry = serde_json::from_str(old).unwrap();
+        assert_eq!(
+            (e.background, e.env),
+            (Builtin::Procedural(3), Builtin::Procedural(5))
+        );
     }
 
     #[test]

@@ -197,6 +197,28 @@ impl<'de> Deserialize<'de> for View {
     }
 }
 
+/// A rectangle facing the camera across its whole view: where the background plane stands.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlaneFrame {
+    /// Centre (m).
+    pub centre: Vec3,
+    /// Unit normal, towards the camera.
+    pub normal: Vec3,
+    /// Unit image-right direction in the plane.
+    pub right: Vec3,
+    /// Unit image-up direction in the plane.
+    pub up: Vec3,
+    /// Half width and half height (m).
+    pub half: (f32, f32),
+}
+
+impl PlaneFrame {
+    /// The point at `(x, y)` in `[-1, 1]^2` (`x` right, `y` up).
+    pub fn at(&self, x: f32, y: f32) -> Vec3 {
+        self.centre + self.right * (x * self.half.0) + self.up * (y * self.half.1)
+    }
+}
+
 /// A pinhole camera.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Camera {
@@ -217,6 +239,21 @@ pub struct Camera {
 }
 
 impl Camera {
+    /// The plane `behind` metres beyond `focus` along the camera's axis, just filling its view
+    /// (2 % margin).
+    pub fn plane_behind(&self, focus: Vec3, behind: f32) -> PlaneFrame {
+        let dist = (focus - self.eye).dot(self.forward) + behind;
+        let half_h = dist * self.tan_half() * 1.02;
+        let half_w = half_h * self.width as f32 / self.height as f32;
+        PlaneFrame {
+            centre: self.eye + self.forward * dist,
+            normal: -self.forward,
+            right: self.right,
+            up: self.up,
+            half: (half_w, half_h),
+        }
+    }
+
     /// A camera at `eye` looking at `target`, world `z` up (or `y` when looking straight down).
     pub fn look_at(eye: Vec3, target: Vec3, vfov_deg: f32, width: u32, height: u32) -> Camera {
         let forward = (target - eye).normalize();

@@ -1,7 +1,9 @@
 //! One frame's scene written out for other renderers and for inspection: the meshes in world
-//! coordinates as ASCII PLY (positions, normals, triangles), the panorama and the background
-//! frame as PNG, and the camera, lights, liquid index and background plane as `scene.json`.
-//! The Blender Cycles comparison in BENCHMARKS.md renders exactly this.
+//! coordinates as ASCII PLY (positions, normals, triangles), the panorama as it was used (an
+//! HDR one as `env.exr`: linear radiance times its exposure, `2^EV L`, which is what a
+//! physically based renderer should be given; an 8-bit one as `env.png`, display values), the
+//! background frame as PNG, and the camera, lights, liquid index, panorama and background
+//! plane as `scene.json`. The Blender Cycles comparison in BENCHMARKS.md renders exactly this.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -10,7 +12,7 @@ use glam::Vec3;
 use liquids_scene::{Pose, TriMesh};
 use serde_json::json;
 
-use crate::background::Image;
+use crate::background::{Environment, Image};
 use crate::camera::Camera;
 use crate::trace::{BackgroundPlane, PointLight};
 use crate::{io_err, Error, Result};
@@ -58,6 +60,21 @@ pub fn write_png(path: &Path, img: &Image) -> Result<()> {
         })
 }
 
+/// Writes linear RGB as a 32-bit float OpenEXR file.
+pub fn write_exr(path: &Path, img: &Image) -> Result<()> {
+    let data: Vec<f32> = img.pixels.iter().flat_map(|c| c.to_array()).collect();
+    image::Rgb32FImage::from_raw(img.width, img.height, data)
+        .ok_or_else(|| Error::Image {
+            path: path.to_path_buf(),
+            what: "image size mismatch".into(),
+        })?
+        .save_with_format(path, image::ImageFormat::OpenExr)
+        .map_err(|e| Error::Image {
+            path: path.to_path_buf(),
+            what: e.to_string(),
+        })
+}
+
 /// The meshes of one frame, each with its pose.
 pub struct ExportMeshes<'a> {
     /// Source container.
@@ -79,7 +96,7 @@ pub fn write_scene(
     focus: Vec3,
     lights: &[PointLight],
     ior: f32,
-    env: &Image,
+    env: &Environment,
     plane: &BackgroundPlane,
 ) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
@@ -89,7 +106,16 @@ pub fn write_scene(
     if let Some(l) = meshes.liquid {
         write_ply(&dir.join("liquid.ply"), l, &Pose::IDENTITY)?;
     }
-    write_png(&dir.join("env.png"), env)?;
+    let environment = match env.exposed_radiance() {
+        Some((radiance, ev)) => {
+            write_exr(&dir.join("env.exr"), &radiance)?;
+            json!({"image": "env.exr", "values": "linear radiance, exposure applied", "exposure_ev": ev, "yaw_rad": env.yaw()})
+        }
+        None => {
+            write_png(&dir.join("env.png"), env.image())?;
+            json!({"image": "env.png", "values": "display (8-bit)", "yaw_rad": env.yaw()})
+        }
+    };
     write_png(&dir.join("bg.png"), &plane.image)?;
     let v = |p: Vec3| json!([p.x, p.y, p.z]);
     let doc = json!({
@@ -97,6 +123,8 @@ pub fn write_scene(
         "width": camera.width,
         "height": camera.height,
         "ior": ior,
+        // The panorama: z up, the image's centre column along +x, turned by yaw_rad about z.
+        "environment": environment,
         // Point-light power in watts for renderers that want it: 4 pi times our intensity.
         "lights": lights.iter().map(|l| json!({
             "position": v(l.position),

@@ -17,9 +17,10 @@ pub mod sequence;
 pub mod surface;
 pub mod texture;
 pub mod thermal;
+pub mod tone;
 pub mod trace;
 
-pub use background::{Environment, Image, Source, Video};
+pub use background::{Builtin, Environment, Image, Photo, Source, Video};
 pub use bvh::Bvh;
 pub use camera::{Camera, View};
 pub use ray::Ray;

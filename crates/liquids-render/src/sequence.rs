@@ -13,7 +13,8 @@ use liquids_scene::{FramePoses, Scene};
 use liquids_sim::{pour, FramesReader, SimConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::background::{Environment, Source, Video};
+pub use crate::background::PLANE_BEHIND;
+use crate::background::{Environment, PanoramaOptions, Source, Video};
 use crate::bvh::Bvh;
 use crate::camera::{sample_pattern, Camera, View};
 use crate::surface::{self, SurfaceConfig};
@@ -25,9 +26,6 @@ use crate::{io_err, Error, Result, CODE_VERSION};
 /// Largest image side accepted (pixels).
 pub const MAX_SIDE: u32 = 8192;
 
-/// Distance of the background plane behind the focus, along the camera axis (m).
-pub const PLANE_BEHIND: f32 = 0.35;
-
 /// Every render variable and setting of one sequence.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -38,6 +36,14 @@ pub struct RenderConfig {
     pub background: Source,
     /// Environment panorama.
     pub env: Source,
+    /// Exposure of HDR panoramas, the environment's and a photographic background's (stops;
+    /// [`crate::background::DEFAULT_EXPOSURE_EV`] when absent). 8-bit panoramas hold display
+    /// values and are used as they are.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env_exposure_ev: Option<f32>,
+    /// Accept a panorama that is not 2:1 (stretched over the sphere).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub env_any_aspect: bool,
     /// Source-container texture, 0..6.
     pub cup_texture: usize,
     /// Target-container texture, 0..6.
@@ -78,6 +84,8 @@ impl Default for RenderConfig {
             }),
             background: Source::Builtin(0),
             env: Source::Builtin(0),
+            env_exposure_ev: None,
+            env_any_aspect: false,
             cup_texture: 0,
             bowl_texture: 0,
             ior: 1.33,
@@ -209,7 +217,33 @@ impl RenderConfig {
         if let Some(t) = &self.thermal {
             t.validate()?;
         }
+        if let Some(ev) = self.env_exposure_ev {
+            crate::background::environment::check_exposure(ev)?;
+            let hdr_capable = |s: &Source| match s {
+                Source::Builtin(_) => false,
+                Source::Photo(_) => true,
+                // Only decoding tells; the environment's load checks it then.
+                Source::Path(_) => true,
+            };
+            if !hdr_capable(&self.env) && !matches!(self.background, Source::Photo(_)) {
+                return bad(
+                    "env_exposure_ev",
+                    ev.to_string(),
+                    "applies to HDR panoramas (EXR, HDR, the real built-ins), and the \
+                     procedural panorama and background chosen are 8-bit display values"
+                        .into(),
+                );
+            }
+        }
         self.surface.validate()
+    }
+
+    /// How panoramas are read and mapped.
+    pub fn panorama_options(&self) -> PanoramaOptions {
+        PanoramaOptions {
+            exposure_ev: self.env_exposure_ev,
+            any_aspect: self.env_any_aspect,
+        }
     }
 }
 
@@ -338,7 +372,7 @@ impl SceneAssets {
             scene,
             cup_texture: texture::find(Role::Cup, &cfg.cup_texture.to_string())?.1,
             bowl_texture: texture::find(Role::Bowl, &cfg.bowl_texture.to_string())?.1,
-            env: Arc::new(Environment::load(&cfg.env)?),
+            env: Arc::new(Environment::load(&cfg.env, &cfg.panorama_options())?),
             optics: LiquidOptics {
                 ior: cfg.ior,
                 reflectivity: cfg.reflectivity,
@@ -455,8 +489,15 @@ pub fn export_scene(sim_dir: &Path, cfg: &RenderConfig, dir: &Path) -> Result<()
     } else {
         None
     };
-    let env = Environment::load(&cfg.env)?;
-    let bg = Video::open(&cfg.background, 1)?.frame(0, poses.fps as f32)?;
+    let env = Environment::load(&cfg.env, &cfg.panorama_options())?;
+    let bg = Video::open(
+        &cfg.background,
+        1,
+        &camera,
+        scene.focus(),
+        &cfg.panorama_options(),
+    )?
+    .frame(0, poses.fps as f32)?;
     let plane = BackgroundPlane::behind(&camera, scene.focus(), PLANE_BEHIND, bg);
     let (cup, bowl) = (
         scene.source.mesh(cfg.mesh_segments),
@@ -476,7 +517,7 @@ pub fn export_scene(sim_dir: &Path, cfg: &RenderConfig, dir: &Path) -> Result<()
         scene.focus(),
         &default_lights(),
         cfg.ior,
-        env.image(),
+        &env,
         &plane,
     )
 }
@@ -547,7 +588,13 @@ pub fn render_sequence(
         return Err(Error::OutputExists(out.to_path_buf()));
     }
     let assets = SceneAssets::new(scene, cfg)?;
-    let video = Video::open(&cfg.background, end - first)?;
+    let video = Video::open(
+        &cfg.background,
+        end - first,
+        &camera,
+        assets.scene.focus(),
+        &cfg.panorama_options(),
+    )?;
     let name = out
         .file_name()
         .map(|s| s.to_string_lossy().into_owned())
@@ -633,7 +680,11 @@ pub fn render_sequence(
                             PLANE_BEHIND,
                             cur.bg,
                         );
-                        let world = assets.world(&poses.frames[k], cur.liquid, Some(plane));
+                        let mut world = assets.world(&poses.frames[k], cur.liquid, Some(plane));
+                        let yaw = video.yaw(k - first, poses.fps as f32);
+                        if yaw != 0.0 {
+                            world.env = Arc::new(world.env.with_yaw(yaw));
+                        }
                         let rgb = trace::render_rgb(&world, &camera, &samples);
                         let t4 = Instant::now();
                         let (labels, depth) = trace::render_labels(&world, &camera);

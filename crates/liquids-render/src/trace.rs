@@ -13,12 +13,14 @@ use liquids_scene::Pose;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::background::{Environment, Image};
+use crate::background::environment::Environment;
+use crate::background::image::Image;
 use crate::bvh::{ray_meets_box, safe_recip, Bvh, Hit};
 use crate::camera::Camera;
 use crate::optics::{fresnel, reflect, refract};
 use crate::ray::Ray;
 use crate::texture::Texture;
+use crate::tone::shoulder;
 
 /// The labelled objects of a scene.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -177,15 +179,13 @@ pub struct BackgroundPlane {
 impl BackgroundPlane {
     /// A plane `behind` metres beyond `focus` along the camera's axis, just filling its view.
     pub fn behind(camera: &Camera, focus: Vec3, behind: f32, image: Image) -> BackgroundPlane {
-        let dist = (focus - camera.eye).dot(camera.forward) + behind;
-        let half_h = dist * camera.tan_half() * 1.02;
-        let half_w = half_h * camera.width as f32 / camera.height as f32;
+        let f = camera.plane_behind(focus, behind);
         BackgroundPlane {
-            centre: camera.eye + camera.forward * dist,
-            normal: -camera.forward,
-            right: camera.right,
-            up: camera.up,
-            half: (half_w, half_h),
+            centre: f.centre,
+            normal: f.normal,
+            right: f.right,
+            up: f.up,
+            half: f.half,
             image,
         }
     }
@@ -229,19 +229,6 @@ pub struct LiquidOptics {
 
 /// The generator's `normal` reflectivity, which this renderer makes physical.
 pub const REFLECTIVITY_NORMAL: f32 = 0.2;
-
-/// A soft highlight shoulder for lit surfaces: identity up to 0.8, then approaching 1, so
-/// brightly lit glaze does not clip flat.
-fn shoulder(c: Vec3) -> Vec3 {
-    let f = |x: f32| {
-        if x <= 0.8 {
-            x
-        } else {
-            0.8 + 0.2 * (1.0 - (-(x - 0.8) / 0.2).exp())
-        }
-    };
-    Vec3::new(f(c.x), f(c.y), f(c.z))
-}
 
 /// Branches whose weight falls below this are not traced (half an 8-bit step).
 const MIN_WEIGHT: f32 = 1.0 / 512.0;

@@ -623,3 +623,269 @@ fn a_sequence_is_complete_deterministic_resumable_and_refuses_bad_input() {
         assert!(!dir.path().join(x).join("meta.json").exists(), "{x}");
     }
 }
+
+// ---- Panoramas: HDR files, the direction convention, photographic backgrounds ----
+
+use liquids_render::background::hdr::{self, Decoded};
+use liquids_render::background::{PanoramaOptions, Photo, PhotoBackdrop, Source, PLANE_BEHIND};
+
+fn data(name: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name)
+}
+
+fn linear(d: Decoded) -> Image {
+    match d {
+        Decoded::Linear(img) => img,
+        Decoded::Display(_) => panic!("an HDR file decoded as 8-bit"),
+    }
+}
+
+#[test]
+fn exr_and_hdr_files_decode_to_their_known_radiance() {
+    // known-4x2.exr was written by OpenEXR's Python package (ZIP, 32-bit float) and
+    // known-4x2.hdr by hand (flat RGBE): pixel (x, y) = (0.25 (x + 1), 2^y (4 * 2^y at x = 1),
+    // 100 at x = 3 else 0.125 x).
+    for f in ["known-4x2.exr", "known-4x2.hdr"] {
+        let img = linear(hdr::read(&data(f), false).unwrap());
+        assert_eq!((img.width, img.height), (4, 2), "{f}");
+        for y in 0..2u32 {
+            for x in 0..4u32 {
+                let g = if x == 1 { 4.0 } else { 1.0 } * 2f32.powi(y as i32);
+                let want = Vec3::new(
+                    0.25 * (x + 1) as f32,
+                    g,
+                    if x == 3 { 100.0 } else { 0.125 * x as f32 },
+                );
+                let got = img.pixels[(y * 4 + x) as usize];
+                assert!(
+                    (got - want).abs().max_element() < 1e-6,
+                    "{f} ({x}, {y}): {got}"
+                );
+            }
+        }
+    }
+    // The built-in courtyard against OpenEXR's own reader of Blender's original file.
+    let img =
+        linear(hdr::read_bytes(Photo::Courtyard.exr(), Path::new("courtyard"), false).unwrap());
+    assert_eq!((img.width, img.height), (1024, 512));
+    for (x, y, want) in [
+        (0, 0, [0.022_537_231, 0.013_282_776, 0.007_751_465]),
+        (700, 300, [0.848_632_8, 0.502_441_4, 0.205_200_2]),
+        (1023, 511, [0.059_967_04, 0.039_184_57, 0.028_274_536]),
+    ] {
+        let got = img.pixels[y * 1024 + x];
+        assert!(
+            (got - Vec3::from(want)).abs().max_element() < 1e-6,
+            "courtyard ({x}, {y}): {got}"
+        );
+    }
+}
+
+#[test]
+fn bad_panoramas_are_refused_with_the_file_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, bytes: &[u8]| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, bytes).unwrap();
+        p
+    };
+    let err = |p: &Path, any: bool| hdr::read(p, any).unwrap_err().to_string();
+    // Truncated and corrupt files.
+    let exr = std::fs::read(data("known-4x2.exr")).unwrap();
+    let hdr_bytes = std::fs::read(data("known-4x2.hdr")).unwrap();
+    for (name, bytes) in [
+        ("cut.exr", &exr[..exr.len() * 2 / 3]),
+        ("cut.hdr", &hdr_bytes[..hdr_bytes.len() - 9]),
+        ("noise.exr", &[0x76, 0x2f, 0x31, 0x01, 7, 7, 7, 7, 7, 7][..]),
+    ] {
+        let p = write(name, bytes);
+        let e = err(&p, false);
+        assert!(e.contains(name), "{e}");
+    }
+    // Not 2:1, unless asked.
+    let p = dir.path().join("square.png");
+    image::RgbImage::from_pixel(8, 8, image::Rgb([9, 9, 9]))
+        .save(&p)
+        .unwrap();
+    let e = err(&p, false);
+    assert!(
+        e.contains("square.png") && e.contains("8x8") && e.contains("2:1"),
+        "{e}"
+    );
+    assert!(matches!(hdr::read(&p, true).unwrap(), Decoded::Display(_)));
+    // Too wide: refused from the header alone (no pixel data follows it).
+    let p = write(
+        "wide.hdr",
+        b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 8194 +X 16388\n",
+    );
+    let e = err(&p, true);
+    assert!(
+        e.contains("wide.hdr") && e.contains("16388") && e.contains("16384"),
+        "{e}"
+    );
+    // NaN and infinite radiance, with the first bad pixel named.
+    for (name, bad) in [("nan.exr", f32::NAN), ("inf.exr", f32::INFINITY)] {
+        let mut img = image::Rgb32FImage::from_pixel(8, 4, image::Rgb([0.5, 0.5, 0.5]));
+        img.put_pixel(5, 2, image::Rgb([0.5, bad, 0.5]));
+        img.put_pixel(6, 3, image::Rgb([bad, 0.5, 0.5]));
+        let p = dir.path().join(name);
+        img.save_with_format(&p, image::ImageFormat::OpenExr)
+            .unwrap();
+        let e = err(&p, false);
+        assert!(e.contains(name) && e.contains("(5, 2)"), "{e}");
+    }
+    // Through the environment, with its options.
+    let e = Environment::load(
+        &Source::Path(dir.path().join("square.png")),
+        &Default::default(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("--env-any-aspect"), "{e}");
+    let e = Environment::load(
+        &Source::Photo(Photo::Night),
+        &PanoramaOptions {
+            exposure_ev: Some(f32::NAN),
+            any_aspect: false,
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("env_exposure_ev"), "{e}");
+}
+
+/// A grey panorama with one white disc of 1.5 degrees radius around `marker`.
+fn marker_env(marker: Vec3) -> Arc<Environment> {
+    let (w, h) = (1024u32, 512u32);
+    let mut pixels = Vec::with_capacity((w * h) as usize);
+    for j in 0..h {
+        for i in 0..w {
+            let d =
+                Environment::direction((i as f32 + 0.5) / w as f32, (j as f32 + 0.5) / h as f32);
+            let on = d.dot(marker) > 1.5f32.to_radians().cos();
+            pixels.push(if on { Vec3::ONE } else { Vec3::splat(0.2) });
+        }
+    }
+    Arc::new(Environment::from_image(Image {
+        width: w,
+        height: h,
+        pixels,
+    }))
+}
+
+/// Unit direction at azimuth `az` (from +x towards +y) and elevation `el`, in degrees.
+fn dir_deg(az: f32, el: f32) -> Vec3 {
+    let (az, el) = (az.to_radians(), el.to_radians());
+    Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin())
+}
+
+/// Centroid (pixels) of the bright pixels.
+fn bright_centroid(rgb: &[[u8; 3]], width: u32) -> (f32, f32, usize) {
+    let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
+    for (k, c) in rgb.iter().enumerate() {
+        if c[0] > 128 {
+            sx += (k as u32 % width) as f32 + 0.5;
+            sy += (k as u32 / width) as f32 + 0.5;
+            n += 1;
+        }
+    }
+    (sx / n.max(1) as f32, sy / n.max(1) as f32, n)
+}
+
+#[test]
+fn a_panorama_marker_appears_where_the_pinhole_camera_and_snell_predict() {
+    let ior = 1.33f32;
+    let (az, el) = (30.0f32, 50.0f32);
+    let marker = dir_deg(az, el);
+    let env = marker_env(marker);
+    let eye = Vec3::ZERO;
+    // Seen directly: the pixel a pinhole camera predicts for a point at infinity.
+    let cam = Camera::look_at(eye, eye + dir_deg(24.0, 44.0), 40.0, 160, 120);
+    let rgb = render_rgb(&world(vec![], env.clone(), ior), &cam, &sample_pattern(1));
+    let (x, y, n) = bright_centroid(&rgb, cam.width);
+    let (px, py, _) = cam.project(eye + marker).unwrap();
+    assert!(n > 20, "marker covers {n} pixels");
+    assert!(
+        (x - px).hypot(y - py) < 0.5,
+        "direct: seen ({x}, {y}), predicted ({px}, {py})"
+    );
+
+    // Seen from inside a flat liquid slab (its top face 0.3 m above the eye): Snell's law
+    // raises the apparent elevation, azimuth unchanged (sin of the angle from the vertical
+    // divided by the index).
+    let slab = cuboid(Vec3::new(-2.0, -2.0, -1.0), Vec3::new(2.0, 2.0, 0.3));
+    let alpha = (90.0 - el).to_radians();
+    let apparent_el = 90.0 - (alpha.sin() / ior).asin().to_degrees();
+    let seen_dir = dir_deg(az, apparent_el);
+    let cam = Camera::look_at(eye, eye + dir_deg(24.0, apparent_el - 5.0), 40.0, 160, 120);
+    let inst = vec![Instance::new(
+        Object::Liquid,
+        bvh(&slab),
+        Pose::IDENTITY,
+        None,
+    )];
+    let rgb = render_rgb(&world(inst, env, ior), &cam, &sample_pattern(1));
+    let (x, y, n) = bright_centroid(&rgb, cam.width);
+    let (px, py, _) = cam.project(eye + seen_dir).unwrap();
+    let (sx, sy, _) = cam.project(eye + marker).unwrap();
+    assert!(n > 20, "marker covers {n} pixels");
+    assert!(
+        (x - px).hypot(y - py) < 1.0,
+        "through the slab: seen ({x}, {y}), Snell predicts ({px}, {py})"
+    );
+    assert!(
+        (sx - px).hypot(sy - py) > 20.0,
+        "the test cannot tell refraction from none"
+    );
+}
+
+#[test]
+fn a_photographic_background_shows_the_environment_as_the_camera_sees_it() {
+    let opts = PanoramaOptions::default();
+    let env = Environment::load(&Source::Photo(Photo::Courtyard), &opts).unwrap();
+    let other = Environment::load(&Source::Photo(Photo::Forest), &opts).unwrap();
+    let focus = Vec3::new(0.0, 0.0, 0.08);
+    let cam = Camera::look_at(Vec3::new(0.0, -0.6, 0.2), focus, 40.0, 160, 120);
+    let backdrop = PhotoBackdrop::new(Photo::Courtyard, &env, &cam, focus, PLANE_BEHIND);
+    // Share of pixels whose background-plane colour is the panorama's along the camera ray.
+    let agreement = |t: f32, env: &Environment| {
+        let plane = BackgroundPlane::behind(&cam, focus, PLANE_BEHIND, backdrop.frame(t));
+        let mut w = world(
+            vec![],
+            Arc::new(Environment::from_image(Image {
+                width: 2,
+                height: 1,
+                pixels: vec![Vec3::ZERO; 2],
+            })),
+            1.33,
+        );
+        w.plane = Some(plane);
+        let rgb = render_rgb(&w, &cam, &sample_pattern(1));
+        let mut agree = 0;
+        for (k, c) in rgb.iter().enumerate() {
+            let r = cam.ray((k as u32 % 160) as f32 + 0.5, (k as u32 / 160) as f32 + 0.5);
+            let e = env.lookup(r.dir) * 255.0;
+            if (0..3).all(|i| (c[i] as f32 - e[i]).abs() <= 6.0) {
+                agree += 1;
+            }
+        }
+        agree as f32 / rgb.len() as f32
+    };
+    // People cover part of the frame; elsewhere backdrop and environment agree.
+    let a0 = agreement(0.0, &env);
+    assert!(a0 > 0.6, "only {a0} of the backdrop shows the environment");
+    assert!(
+        agreement(0.0, &other) < 0.2,
+        "the check cannot tell panoramas apart"
+    );
+    // After 4 s of panning the backdrop agrees with the environment turned by the same yaw.
+    let yaw = backdrop.yaw(4.0);
+    assert!(yaw.abs() > 0.05, "no pan: {yaw}");
+    assert!(agreement(4.0, &env.with_yaw(yaw)) > 0.6);
+    assert!(
+        agreement(4.0, &env) < a0 - 0.1,
+        "the pan did not move the backdrop"
+    );
+}

@@ -190,8 +190,60 @@ fn render_writes_a_sequence_and_names_bad_input() {
             && meta.contains("\"wood\"")
             && meta.contains("terracotta")
     );
+    // A photographic background brings its own real panorama; an HDR panorama exports as
+    // EXR (linear radiance with the exposure applied), named in scene.json.
+    let photo = dir.path().join("photo");
+    let o = render(
+        &[
+            "--background",
+            "sunset",
+            "--env-exposure",
+            "-1",
+            "--frames",
+            "3..4",
+        ],
+        &photo,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let meta = std::fs::read_to_string(photo.join("meta.json")).unwrap();
+    let meta: serde_json::Value = serde_json::from_str(&meta).unwrap();
+    assert_eq!(meta["config"]["background"]["photo"], "sunset");
+    assert_eq!(meta["config"]["env"]["photo"], "sunset");
+    assert_eq!(meta["config"]["env_exposure_ev"], -1.0);
+    let scene = dir.path().join("scene");
+    let o = liquids(
+        &[
+            "render",
+            "--sim",
+            sim.to_str().unwrap(),
+            "--size",
+            "48x36",
+            "--frames",
+            "3",
+            "--env",
+            "courtyard",
+            "--export-scene",
+            scene.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let sj: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(scene.join("scene.json")).unwrap()).unwrap();
+    assert_eq!(sj["environment"]["image"], "env.exr");
+    assert_eq!(sj["environment"]["exposure_ev"], 0.0);
+    let exr = image::open(scene.join("env.exr")).unwrap().into_rgb32f();
+    assert_eq!(exr.dimensions(), (1024, 512));
+    assert!(
+        exr.pixels().any(|p| p[0] > 1.0),
+        "the HDR range was not kept"
+    );
+    assert!(!scene.join("env.png").exists());
     // Bad input: one clear error naming the value or file; nothing finished left behind.
     let cases: &[(&[&str], &str)] = &[
+        (&["--env-exposure", "99"], "env_exposure_ev"),
+        (&["--env", "3", "--env-exposure", "1"], "HDR"),
+        (&["--env", "beach"], "beach"),
         (&["--view", "s-sideways-mid"], "s-sideways-mid"),
         (&["--size", "0x300"], "width"),
         (&["--size", "9000x300"], "8192"),

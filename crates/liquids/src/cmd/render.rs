@@ -19,13 +19,25 @@ pub struct Args {
     /// level|down, distance near|mid|far.
     #[arg(long, default_value = "s-level-mid")]
     view: String,
-    /// Background video on the plane behind the objects: 0..7 (built in), a folder of
+    /// Background on the plane behind the objects: 0..7 (procedural lab-wall videos), a real
+    /// panorama's name (city, courtyard, forest, interior, night, studio, sunrise, sunset: the
+    /// panorama as the camera sees it, slowly panning, with people walking past), a folder of
     /// images, or a video file (decoded by ffmpeg).
     #[arg(long, default_value = "0")]
     background: String,
-    /// Environment panorama: 0..7 (built in) or an equirectangular image file.
-    #[arg(long, default_value = "0")]
-    env: String,
+    /// Environment panorama: 0..7 (procedural rooms), a real built-in by name (city,
+    /// courtyard, forest, interior, night, studio, sunrise, sunset), or an equirectangular
+    /// file (OpenEXR, Radiance .hdr, PNG, JPEG; 2:1). Default: the background's panorama
+    /// when the background is a real one, else 0.
+    #[arg(long)]
+    env: Option<String>,
+    /// Exposure of HDR panoramas in stops (default 0: the built-ins as photographed); linear
+    /// radiance L is shown as shoulder(sRGB(2^EV L)), so radiance 2^-EV is display 0.926.
+    #[arg(long, value_name = "EV", allow_hyphen_values = true)]
+    env_exposure: Option<f32>,
+    /// Accept a panorama that is not 2:1 (it is stretched over the sphere).
+    #[arg(long)]
+    env_any_aspect: bool,
     /// Source-container texture: 0..6 or its name.
     #[arg(long, default_value = "0")]
     cup_texture: String,
@@ -65,9 +77,10 @@ pub struct Args {
     /// Thermal image size WIDTHxHEIGHT (overrides the config file).
     #[arg(long, requires = "thermal")]
     thermal_size: Option<String>,
-    /// Instead of rendering, write the first frame's scene (meshes as PLY, panorama and
-    /// background as PNG, camera and lights as JSON) into this directory, for other renderers
-    /// or for inspection.
+    /// Instead of rendering, write the first frame's scene (meshes as PLY, the panorama as it
+    /// was used: env.exr for an HDR one, env.png for an 8-bit one; the background frame as
+    /// PNG; camera, lights and panorama settings as JSON) into this directory, for other
+    /// renderers or for inspection.
     #[arg(long, value_name = "DIR")]
     export_scene: Option<PathBuf>,
     /// The sequence directory to write.
@@ -85,10 +98,19 @@ fn config(a: &Args) -> Result<RenderConfig> {
             Some([first, end.unwrap_or(usize::MAX)])
         }
     };
+    let background = Source::parse("background", &a.background).context("--background")?;
     let cfg = RenderConfig {
         view: a.view.parse::<View>().context("--view")?,
-        background: Source::parse("background", &a.background).context("--background")?,
-        env: Source::parse("environment panorama", &a.env).context("--env")?,
+        background: background.clone(),
+        env: match &a.env {
+            Some(e) => Source::parse("environment panorama", e).context("--env")?,
+            None => match background {
+                Source::Photo(p) => Source::Photo(p),
+                _ => Source::Builtin(0),
+            },
+        },
+        env_exposure_ev: a.env_exposure,
+        env_any_aspect: a.env_any_aspect,
         cup_texture: texture::find(Role::Cup, &a.cup_texture)
             .context("--cup-texture")?
             .0,
