@@ -365,6 +365,20 @@ fn bvh_of(m: &liquids_scene::TriMesh) -> Arc<Bvh> {
 impl SceneAssets {
     /// Meshes the containers and loads the panorama.
     pub fn new(scene: Scene, cfg: &RenderConfig) -> Result<SceneAssets> {
+        let env = Environment::load(&cfg.env, &cfg.panorama_options())?;
+        if let (Some(ev), false, false) = (
+            cfg.env_exposure_ev,
+            env.is_hdr(),
+            matches!(cfg.background, Source::Photo(_)),
+        ) {
+            return Err(Error::BadValue {
+                name: "env_exposure_ev",
+                value: ev.to_string(),
+                why: "applies to HDR panoramas, and this panorama is an 8-bit image of display \
+                      values (used as it is)"
+                    .into(),
+            });
+        }
         Ok(SceneAssets {
             cup: bvh_of(&scene.source.mesh(cfg.mesh_segments)),
             bowl: bvh_of(&scene.target.mesh(cfg.mesh_segments)),
@@ -372,7 +386,7 @@ impl SceneAssets {
             scene,
             cup_texture: texture::find(Role::Cup, &cfg.cup_texture.to_string())?.1,
             bowl_texture: texture::find(Role::Bowl, &cfg.bowl_texture.to_string())?.1,
-            env: Arc::new(Environment::load(&cfg.env, &cfg.panorama_options())?),
+            env: Arc::new(env),
             optics: LiquidOptics {
                 ior: cfg.ior,
                 reflectivity: cfg.reflectivity,

@@ -619,6 +619,21 @@ fn a_sequence_is_complete_deterministic_resumable_and_refuses_bad_input() {
     };
     let e = render_sequence(&sim, &dir.path().join("x4"), &bad_env, &mut |_, _| {}).unwrap_err();
     assert!(format!("{e}").contains("sim.json"), "{e}");
+    // An exposure is for HDR panoramas: with an 8-bit one (and no photographic background)
+    // it would do nothing, so it is refused.
+    let png = dir.path().join("pano.png");
+    image::RgbImage::from_pixel(16, 8, image::Rgb([90, 90, 90]))
+        .save(&png)
+        .unwrap();
+    let ldr_exposed = RenderConfig {
+        env: liquids_render::Source::Path(png),
+        env_exposure_ev: Some(1.0),
+        ..small([2, 5])
+    };
+    let e = render_sequence(&sim, &dir.path().join("x5"), &ldr_exposed, &mut |_, _| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("env_exposure_ev") && e.contains("8-bit"), "{e}");
     for x in ["x1", "x2", "x3", "x4"] {
         assert!(!dir.path().join(x).join("meta.json").exists(), "{x}");
     }
