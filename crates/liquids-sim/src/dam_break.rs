@@ -249,12 +249,77 @@ pub struct DamBreakReport {
     pub samples: Vec<(f64, f64, f64)>,
     /// Comparison at each tabulated `T`.
     pub comparison: Vec<Comparison>,
-    /// Mean of `|relative_error|`: the figure the check passes or fails on.
+    /// Mean of `|relative_error|` (the plain figure; see [`Limits`]).
     pub mean_abs_relative_error: f64,
     /// The same comparison with the experiment's time origin moved to fit best.
     pub aligned: Alignment,
     /// Wall time (s).
     pub wall_time_s: f64,
+    /// What was checked and whether it passed (set by [`judge`]; absent in a bare run).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub check: Option<Verdict>,
+}
+
+/// The limits `liquids validate dam-break` checks. Martin & Moyce did not record how long
+/// their release took, so the plain comparison carries that unknown delay (the default
+/// preset's front runs 9 % ahead for it, at every solver setting: BENCHMARKS.md). The check
+/// therefore bounds the front's shape after the best delay (within `max_time_offset_T`), and
+/// the plain error more loosely.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Limits {
+    /// Largest mean |relative error| of the surge front with the experiment's release delay
+    /// fitted (fraction).
+    pub aligned_max: f64,
+    /// Largest plain mean |relative error| (fraction).
+    pub plain_max: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            aligned_max: 0.03,
+            plain_max: 0.10,
+        }
+    }
+}
+
+/// The check's outcome, written into `dam-break.json` as `check`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Verdict {
+    /// The limits applied.
+    pub limits: Limits,
+    /// Whether every condition held: aligned and plain errors within their limits, no leak.
+    pub passed: bool,
+    /// Each condition that failed, in words (empty when passed).
+    pub failures: Vec<String>,
+}
+
+/// Judges `report` against `limits`.
+pub fn judge(report: &DamBreakReport, limits: Limits) -> Verdict {
+    let mut failures = Vec::new();
+    let pct = |x: f64| format!("{:.2} %", 100.0 * x);
+    if !(report.aligned.mean_abs_relative_error <= limits.aligned_max) {
+        failures.push(format!(
+            "time-aligned surge-front error {} > {}",
+            pct(report.aligned.mean_abs_relative_error),
+            pct(limits.aligned_max)
+        ));
+    }
+    if !(report.mean_abs_relative_error <= limits.plain_max) {
+        failures.push(format!(
+            "plain surge-front error {} > {}",
+            pct(report.mean_abs_relative_error),
+            pct(limits.plain_max)
+        ));
+    }
+    if report.leaked_particles > 0 {
+        failures.push(format!("{} particles leaked", report.leaked_particles));
+    }
+    Verdict {
+        limits,
+        passed: failures.is_empty(),
+        failures,
+    }
 }
 
 /// Runs the dam break and compares its surge front with `reference` (`(T, Z)` rows).
@@ -396,6 +461,7 @@ pub fn run_observed(
         mean_abs_relative_error: mare,
         aligned,
         wall_time_s: started.elapsed().as_secs_f64(),
+        check: None,
     })
 }
 

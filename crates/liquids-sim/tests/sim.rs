@@ -162,8 +162,32 @@ fn coarse_dam_break_follows_martin_and_moyce() {
     let s = &r.samples;
     assert!(s.windows(2).all(|w| w[1].1 >= w[0].1 - 0.003));
     assert!(s.last().unwrap().2 < 0.5 * s[0].2, "{:?}", s.last());
+    // The check: both figures against their limits, each failure named.
+    let loose = dam_break::Limits {
+        aligned_max: 1.0,
+        plain_max: 1.0,
+    };
+    assert!(dam_break::judge(&r, loose).passed);
+    let v = dam_break::judge(
+        &r,
+        dam_break::Limits {
+            aligned_max: 0.5 * al.mean_abs_relative_error,
+            ..loose
+        },
+    );
+    assert!(!v.passed && v.failures.len() == 1 && v.failures[0].contains("time-aligned"));
+    let v = dam_break::judge(
+        &r,
+        dam_break::Limits {
+            plain_max: 0.5 * r.mean_abs_relative_error,
+            ..loose
+        },
+    );
+    assert!(!v.passed && v.failures.len() == 1 && v.failures[0].contains("plain"));
+    let mut judged = r.clone();
+    judged.check = Some(dam_break::judge(&r, dam_break::Limits::default()));
     let dir = tempfile::tempdir().unwrap();
-    dam_break::write(&r, dir.path()).unwrap();
+    dam_break::write(&judged, dir.path()).unwrap();
     let csv = std::fs::read_to_string(dir.path().join("dam-break.csv")).unwrap();
     assert!(csv.starts_with("t_s,front_m,height_m\n"));
     assert_eq!(csv.lines().count(), s.len() + 1);
@@ -173,4 +197,6 @@ fn coarse_dam_break_follows_martin_and_moyce() {
     assert!(json["a_m"].as_f64().unwrap() > 0.05);
     assert!(json["aligned"]["offset_T"].as_f64().is_some());
     assert_eq!(json["config"]["gate_speed_m_s"], serde_json::Value::Null);
+    assert_eq!(json["check"]["limits"]["aligned_max"], 0.03);
+    assert_eq!(json["check"]["limits"]["plain_max"], 0.1);
 }

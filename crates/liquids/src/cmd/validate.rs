@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
-use liquids_sim::dam_break::{self, DamBreakConfig};
+use liquids_sim::dam_break::{self, DamBreakConfig, Limits};
 use liquids_sim::Preset;
 
 use crate::progress::bar;
@@ -34,9 +34,13 @@ pub struct Args {
     /// opening time).
     #[arg(long, value_name = "M_PER_S")]
     gate_speed: Option<f64>,
-    /// Maximum mean absolute relative error of the surge front for the check to pass.
-    #[arg(long, default_value_t = 0.08)]
+    /// Maximum plain mean absolute relative error of the surge front (fraction).
+    #[arg(long, default_value_t = Limits::default().plain_max)]
     tolerance: f64,
+    /// Maximum mean absolute relative error of the surge front with the experiment's
+    /// unrecorded release delay fitted (fraction).
+    #[arg(long, default_value_t = Limits::default().aligned_max)]
+    aligned_tolerance: f64,
 }
 
 pub fn run(args: Args, quiet: bool) -> Result<()> {
@@ -75,36 +79,46 @@ fn dam(args: Args, quiet: bool) -> Result<()> {
         pb.set_position(done as u64);
     })?;
     pb.finish_and_clear();
+    let limits = Limits {
+        aligned_max: args.aligned_tolerance,
+        plain_max: args.tolerance,
+    };
+    let mut report = report;
+    let verdict = dam_break::judge(&report, limits);
+    report.check = Some(verdict.clone());
     dam_break::write(&report, &args.out)
         .with_context(|| format!("writing {}", args.out.display()))?;
-    println!("T      Z(M&M)  Z(sim)  error");
-    for c in &report.comparison {
+    println!("T      Z(M&M)  Z(sim)  error   error with the delay fitted");
+    for (c, a) in report.comparison.iter().zip(&report.aligned.comparison) {
         println!(
-            "{:5.2}  {:6.2}  {:6.2}  {:+6.1}%",
+            "{:5.2}  {:6.2}  {:6.2}  {:+6.1}%  {:+6.1}%",
             c.t,
             c.z_reference,
             c.z_simulated,
-            100.0 * c.relative_error
+            100.0 * c.relative_error,
+            100.0 * a.relative_error
         );
     }
     println!(
-        "dam break: a = {:.4} m, {} particles, {} substeps, {:.1} s; surge front mean |relative error| {:.2}% (limit {:.0}%); leaked particles {}",
-        report.a_m,
-        report.particles,
-        report.substeps,
-        report.wall_time_s,
-        100.0 * report.mean_abs_relative_error,
-        100.0 * args.tolerance,
-        report.leaked_particles
+        "dam break: a = {:.4} m, {} particles, {} substeps, {:.1} s; leaked particles {}",
+        report.a_m, report.particles, report.substeps, report.wall_time_s, report.leaked_particles
     );
     println!(
-        "with the experiment's release delayed by the best {:.1} ms (T {:.3}), as the experiment does not record how long its release took: {:.2}% (reported only; the check uses the plain figure)",
+        "surge front, mean |relative error|: {:.2}% with the experiment's release delayed by the best {:.1} ms (T {:.3}; Martin & Moyce do not record how long their release took), limit {:.0}%; {:.2}% plain, limit {:.0}%",
+        100.0 * report.aligned.mean_abs_relative_error,
         1e3 * report.aligned.offset_s,
         report.aligned.offset_t,
-        100.0 * report.aligned.mean_abs_relative_error
+        100.0 * limits.aligned_max,
+        100.0 * report.mean_abs_relative_error,
+        100.0 * limits.plain_max,
     );
-    if report.mean_abs_relative_error > args.tolerance || report.leaked_particles > 0 {
-        anyhow::bail!("dam break check failed (results in {})", args.out.display());
+    if !verdict.passed {
+        anyhow::bail!(
+            "dam break check failed: {} (results in {})",
+            verdict.failures.join("; "),
+            args.out.display()
+        );
     }
+    println!("dam break check passed: time-aligned front, plain front, no leaks");
     Ok(())
 }
