@@ -21,7 +21,8 @@ pub struct Named {
 /// Tensors by name (sorted, so files are written in a fixed order).
 pub type Weights = BTreeMap<String, Named>;
 
-/// Reads a safetensors file of float32 tensors and its metadata.
+/// Reads a safetensors file of float32 tensors and its metadata; a NaN or infinite value is
+/// refused, naming its tensor.
 pub fn read(path: &Path) -> Result<(Weights, HashMap<String, String>)> {
     let bytes = std::fs::read(path).map_err(crate::io_err(path))?;
     let bad = |what: String| Error::Format {
@@ -40,11 +41,19 @@ pub fn read(path: &Path) -> Result<(Weights, HashMap<String, String>)> {
                 view.dtype()
             )));
         }
-        let values = view
+        let values: Vec<f32> = view
             .data()
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect();
+        if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            // A diverged run's weights would give NaN maps without a word: refuse them.
+            return Err(bad(format!(
+                "tensor {name} holds {v} at flat index {i} (shape {:?}); NaN and infinite \
+                 weights are refused",
+                view.shape()
+            )));
+        }
         w.insert(
             name,
             Named {

@@ -145,6 +145,23 @@ fn checkpoints_with_missing_extra_or_misshaped_tensors_name_them() {
     ] {
         assert!(e.contains(needle), "{needle} not in: {e}");
     }
+    // Non-finite weights (a diverged run) are refused at load, naming the tensor.
+    for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+        let (mut w, meta) = weights::read(&data("cnn.safetensors")).unwrap();
+        if let Some(t) = w.get_mut("trunk.convs.1.weight") {
+            t.values[7] = bad;
+        }
+        weights::write(&p, &w, meta).unwrap();
+        let e = checkpoint::load(&p, None, None, &Device::flex())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("bad.safetensors")
+                && e.contains("trunk.convs.1.weight")
+                && e.contains("index 7"),
+            "{e}"
+        );
+    }
     std::fs::write(&p, b"garbage").unwrap();
     assert!(checkpoint::load(&p, None, None, &Device::flex())
         .unwrap_err()

@@ -123,7 +123,8 @@ pub fn write_scene(
         "width": camera.width,
         "height": camera.height,
         "ior": ior,
-        // The panorama: z up, the image's centre column along +x, turned by yaw_rad about z.
+        // The panorama: z up, the image's centre column along +x, azimuth growing to the
+        // image's left (Blender's convention), turned by yaw_rad about z.
         "environment": environment,
         // Point-light power in watts for renderers that want it: 4 pi times our intensity.
         "lights": lights.iter().map(|l| json!({

@@ -365,20 +365,7 @@ fn bvh_of(m: &liquids_scene::TriMesh) -> Arc<Bvh> {
 impl SceneAssets {
     /// Meshes the containers and loads the panorama.
     pub fn new(scene: Scene, cfg: &RenderConfig) -> Result<SceneAssets> {
-        let env = Environment::load(&cfg.env, &cfg.panorama_options())?;
-        if let (Some(ev), false, false) = (
-            cfg.env_exposure_ev,
-            env.is_hdr(),
-            matches!(cfg.background, Source::Photo(_)),
-        ) {
-            return Err(Error::BadValue {
-                name: "env_exposure_ev",
-                value: ev.to_string(),
-                why: "applies to HDR panoramas, and this panorama is an 8-bit image of display \
-                      values (used as it is)"
-                    .into(),
-            });
-        }
+        let env = load_environment(cfg)?;
         Ok(SceneAssets {
             cup: bvh_of(&scene.source.mesh(cfg.mesh_segments)),
             bowl: bvh_of(&scene.target.mesh(cfg.mesh_segments)),
@@ -443,6 +430,26 @@ impl SceneAssets {
     }
 }
 
+/// The environment of `cfg`; an exposure that applies to no HDR panorama (an 8-bit one and no
+/// photographic background) is refused rather than ignored.
+fn load_environment(cfg: &RenderConfig) -> Result<Environment> {
+    let env = Environment::load(&cfg.env, &cfg.panorama_options())?;
+    if let (Some(ev), false, false) = (
+        cfg.env_exposure_ev,
+        env.is_hdr(),
+        matches!(cfg.background, Source::Photo(_)),
+    ) {
+        return Err(Error::BadValue {
+            name: "env_exposure_ev",
+            value: ev.to_string(),
+            why: "applies to HDR panoramas, and this panorama is an 8-bit image of display \
+                  values (used as it is)"
+                .into(),
+        });
+    }
+    Ok(env)
+}
+
 /// A simulation opened for rendering, with the frame range resolved.
 struct SimInput {
     sim: pour::SimMeta,
@@ -503,7 +510,7 @@ pub fn export_scene(sim_dir: &Path, cfg: &RenderConfig, dir: &Path) -> Result<()
     } else {
         None
     };
-    let env = Environment::load(&cfg.env, &cfg.panorama_options())?;
+    let env = load_environment(cfg)?;
     let bg = Video::open(
         &cfg.background,
         1,

@@ -634,7 +634,7 @@ fn a_sequence_is_complete_deterministic_resumable_and_refuses_bad_input() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("env_exposure_ev") && e.contains("8-bit"), "{e}");
-    for x in ["x1", "x2", "x3", "x4"] {
+    for x in ["x1", "x2", "x3", "x4", "x5"] {
         assert!(!dir.path().join(x).join("meta.json").exists(), "{x}");
     }
 }
@@ -744,7 +744,7 @@ fn bad_panoramas_are_refused_with_the_file_named() {
     for (name, bad) in [("nan.exr", f32::NAN), ("inf.exr", f32::INFINITY)] {
         let mut img = image::Rgb32FImage::from_pixel(8, 4, image::Rgb([0.5, 0.5, 0.5]));
         img.put_pixel(5, 2, image::Rgb([0.5, bad, 0.5]));
-        img.put_pixel(6, 3, image::Rgb([bad, 0.5, 0.5]));
+        img.put_pixel(1, 3, image::Rgb([bad, 0.5, 0.5]));
         let p = dir.path().join(name);
         img.save_with_format(&p, image::ImageFormat::OpenExr)
             .unwrap();
@@ -771,14 +771,18 @@ fn bad_panoramas_are_refused_with_the_file_named() {
     assert!(e.contains("env_exposure_ev"), "{e}");
 }
 
-/// A grey panorama with one white disc of 1.5 degrees radius around `marker`.
-fn marker_env(marker: Vec3) -> Arc<Environment> {
+/// A grey panorama with one white disc of 1.5 degrees radius around azimuth `az`, elevation
+/// `el` (degrees), placed by the documented convention alone: column `u = 0.5 - az / 360`,
+/// row `v = 0.5 - el / 180` (a photograph's: azimuth grows to the left), so a mirrored or
+/// shifted lookup fails the tests that use it.
+fn marker_env(az: f32, el: f32) -> Arc<Environment> {
     let (w, h) = (1024u32, 512u32);
+    let marker = dir_deg(az, el);
     let mut pixels = Vec::with_capacity((w * h) as usize);
     for j in 0..h {
         for i in 0..w {
-            let d =
-                Environment::direction((i as f32 + 0.5) / w as f32, (j as f32 + 0.5) / h as f32);
+            let (u, v) = ((i as f32 + 0.5) / w as f32, (j as f32 + 0.5) / h as f32);
+            let d = dir_deg(360.0 * (0.5 - u), 180.0 * (0.5 - v));
             let on = d.dot(marker) > 1.5f32.to_radians().cos();
             pixels.push(if on { Vec3::ONE } else { Vec3::splat(0.2) });
         }
@@ -814,7 +818,7 @@ fn a_panorama_marker_appears_where_the_pinhole_camera_and_snell_predict() {
     let ior = 1.33f32;
     let (az, el) = (30.0f32, 50.0f32);
     let marker = dir_deg(az, el);
-    let env = marker_env(marker);
+    let env = marker_env(az, el);
     let eye = Vec3::ZERO;
     // Seen directly: the pixel a pinhole camera predicts for a point at infinity.
     let cam = Camera::look_at(eye, eye + dir_deg(24.0, 44.0), 40.0, 160, 120);
@@ -825,6 +829,12 @@ fn a_panorama_marker_appears_where_the_pinhole_camera_and_snell_predict() {
     assert!(
         (x - px).hypot(y - py) < 0.5,
         "direct: seen ({x}, {y}), predicted ({px}, {py})"
+    );
+    // The convention's handedness: the marker, at a larger azimuth (further left, seen from
+    // above looking along +x with z up) than the view's centre, is left of the image centre.
+    assert!(
+        x < 80.0,
+        "mirrored: the marker is right of centre at x = {x}"
     );
 
     // Seen from inside a flat liquid slab (its top face 0.3 m above the eye): Snell's law

@@ -29,7 +29,9 @@ pub struct PanoramaOptions {
 }
 
 /// An environment panorama: an equirectangular image around the scene, `z` up; the image's
-/// centre column looks along `+x`, its top row straight up. It may be turned about `z` (a
+/// centre column looks along `+x`, its top row straight up, and azimuth (from `+x` towards
+/// `+y`) grows to the image's left: column `u = 0.5 - azimuth / 360 deg`, row
+/// `v = 0.5 - elevation / 180 deg`, so a photograph is seen as it was taken, not mirrored. It may be turned about `z` (a
 /// photographic background's slow pan turns it with the backdrop, see
 /// [`crate::background::backdrop`]).
 #[derive(Clone, Debug)]
@@ -134,7 +136,9 @@ impl Environment {
             let (c, s) = self.cos_sin;
             Vec3::new(c * d.x + s * d.y, c * d.y - s * d.x, d.z)
         };
-        let u = 0.5 + d.y.atan2(d.x) / std::f32::consts::TAU;
+        // Azimuth grows to the image's left, as in every equirectangular photograph (and
+        // Blender's convention): looking along +x, the camera's right (-y) is the image's right.
+        let u = 0.5 - d.y.atan2(d.x) / std::f32::consts::TAU;
         let v = d.z.clamp(-1.0, 1.0).acos() / std::f32::consts::PI;
         self.image.sample(u, v, true)
     }
@@ -142,7 +146,7 @@ impl Environment {
     /// The direction seen at image point `(u, v)` in `[0, 1]^2` (`(0, 0)` the top-left) of
     /// the unturned panorama: the inverse of [`Environment::lookup`]'s mapping.
     pub fn direction(u: f32, v: f32) -> Vec3 {
-        let phi = (u - 0.5) * std::f32::consts::TAU;
+        let phi = (0.5 - u) * std::f32::consts::TAU;
         let theta = v * std::f32::consts::PI;
         Vec3::new(
             theta.sin() * phi.cos(),

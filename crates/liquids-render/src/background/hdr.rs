@@ -66,6 +66,12 @@ fn decode<R: BufRead + Seek>(
     if w == 0 || h == 0 {
         return Err(bad("the image is empty".into()));
     }
+    if u64::from(w) * u64::from(h) > u64::from(MAX_WIDTH) * u64::from(MAX_WIDTH / 2) {
+        return Err(bad(format!(
+            "the panorama is {w}x{h}; at most {MAX_WIDTH}x{} pixels are accepted",
+            MAX_WIDTH / 2
+        )));
+    }
     if !any_aspect && w != 2 * h {
         return Err(bad(format!(
             "the panorama is {w}x{h}, not 2:1 as an equirectangular panorama is \
