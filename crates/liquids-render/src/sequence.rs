@@ -217,6 +217,20 @@ impl RenderConfig {
         if let Some(t) = &self.thermal {
             t.validate()?;
         }
+        for (name, src) in [("background", &self.background), ("env", &self.env)] {
+            if let Source::Builtin(k) = src {
+                if *k >= crate::background::BUILTIN {
+                    return bad(
+                        name,
+                        k.to_string(),
+                        format!(
+                            "the procedural built-ins are 0..{}",
+                            crate::background::BUILTIN - 1
+                        ),
+                    );
+                }
+            }
+        }
         if let Some(ev) = self.env_exposure_ev {
             crate::background::environment::check_exposure(ev)?;
             let hdr_capable = |s: &Source| match s {
