@@ -238,7 +238,7 @@ pub fn generate(
         for s in &sims {
             let dir = sim_dir(root, &s.id);
             let frames = s.config.frames() as u64;
-            if pour::is_done(&dir, &s.config).map_err(|source| Error::Sim {
+            if liquids_sim::sim_dir::is_done(&dir, &s.config).map_err(|source| Error::Sim {
                 path: dir.clone(),
                 source,
             })? {
@@ -273,7 +273,7 @@ pub fn generate(
                     what: format!("sequence {} refers to unknown simulation {}", s.id, s.sim),
                 })?;
             let sdir = sim_dir(root, &sim.id);
-            let ready = pour::is_done(&sdir, &sim.config).unwrap_or(false);
+            let ready = liquids_sim::sim_dir::is_done(&sdir, &sim.config).unwrap_or(false);
             if !ready {
                 summary.sequences_waiting.push(s.id.clone());
                 progress(Event::Frames(seq_frames));

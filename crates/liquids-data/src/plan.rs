@@ -58,6 +58,13 @@ pub enum Part {
     Test,
 }
 
+impl Part {
+    /// Both.
+    pub const ALL: [Part; 2] = [Part::Train, Part::Test];
+}
+
+liquids_scene::cli_names!(Part, "part", { Train => "train", Test => "test" });
+
 /// The experiments of the paper (spec section 6).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

@@ -44,7 +44,7 @@ pub fn verify(root: &Path) -> Result<(DatasetJson, Vec<Problem>)> {
             if !dir.exists() {
                 return Some(bad("simulation missing".into()));
             }
-            match liquids_sim::pour::is_done(&dir, &s.config) {
+            match liquids_sim::sim_dir::is_done(&dir, &s.config) {
                 Ok(true) => None,
                 Ok(false) => Some(bad("simulation missing".into())),
                 Err(e) => Some(bad(format!(

@@ -163,7 +163,28 @@ fn readers_give_frames_crops_windows_sequences_and_segmented_input() {
     let all: Vec<_> = ds.sequences().iter().collect();
     let train = ds.split(Experiment::E1, Part::Train);
     let test = ds.split(Experiment::E1, Part::Test);
-    assert!(!train.is_empty() || !test.is_empty());
+    // E1 holds exactly the fixed-view sequences (level, from n or s), a sequence's part being
+    // whether its simulation is held out; the reader's splits are the plan's.
+    let plan = liquids_data::plan::plan(&cfg).unwrap();
+    let ids = |v: &[&liquids_data::reader::Seq]| v.iter().map(|s| s.id.clone()).collect::<Vec<_>>();
+    let (mut want_train, mut want_test) = (Vec::new(), Vec::new());
+    for e in &plan.sequences {
+        let v = e.view.to_string();
+        if v == "s-level-mid" || v == "n-level-near" {
+            if plan.test_sims.contains(&e.sim) {
+                want_test.push(e.id.clone());
+            } else {
+                want_train.push(e.id.clone());
+            }
+        }
+    }
+    assert_eq!(ids(&train), want_train);
+    assert_eq!(ids(&test), want_test);
+    assert_eq!(plan.test_sims.len(), 1);
+    assert!(
+        !want_train.is_empty() && !want_test.is_empty(),
+        "{want_train:?} {want_test:?}"
+    );
 
     let frames = FrameDataset::new(&ds, &all, Input::Rgb, Target::Tracking, None, 0);
     assert_eq!(frames.len(), 18);

@@ -13,11 +13,11 @@ use liquids_nets::ModelKind;
 use serde::{Deserialize, Serialize};
 
 use crate::qualitative::{
-    compose_grid, display_name, read_selection, write_png, Qualitative, QualitativeOptions,
+    compose_grid, display_name, read_selection, Qualitative, QualitativeOptions,
 };
 use crate::score::{write_report, Summary};
 use crate::visual::VideoEncoder;
-use crate::{write_atomic, Error, Result};
+use crate::{write_atomic, write_png, Error, Result};
 
 /// Sizes of an experiment run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -46,6 +46,20 @@ pub enum Error {
 /// Result with this crate's [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
 
+/// Encodes `img` as PNG and writes it atomically ([`write_atomic`]).
+pub fn write_png(img: &image::DynamicImage, path: &std::path::Path) -> Result<()> {
+    let mut bytes = Vec::new();
+    img.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Png,
+    )
+    .map_err(|e| Error::File {
+        path: path.to_path_buf(),
+        what: e.to_string(),
+    })?;
+    write_atomic(path, &bytes)
+}
+
 /// Writes `bytes` to `path` under a temporary name in the same folder, then renames it, so
 /// that `path` is either absent, the old file or the whole new one.
 pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {

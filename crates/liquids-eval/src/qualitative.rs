@@ -26,7 +26,7 @@ use crate::visual::{
     heatmap_overlay, mask_overlay, resize_map, resize_mask, side_by_side, VideoEncoder,
     VideoOutput, TRUTH_COLOUR,
 };
-use crate::{write_atomic, Error, Result};
+use crate::{write_atomic, write_png, Error, Result};
 
 /// Positive sequences in a grid by default (the paper's figure 4 has about this many).
 pub const GRID_POSITIVES: usize = 8;
@@ -398,20 +398,6 @@ fn prune_videos(dir: &Path, keep: &BTreeSet<String>) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// Encodes `img` as PNG and writes it atomically.
-pub fn write_png(img: &image::DynamicImage, path: &Path) -> Result<()> {
-    let mut bytes = Vec::new();
-    img.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    )
-    .map_err(|e| Error::File {
-        path: path.to_path_buf(),
-        what: e.to_string(),
-    })?;
-    write_atomic(path, &bytes)
 }
 
 fn read_rgb(path: &Path) -> Result<RgbImage> {

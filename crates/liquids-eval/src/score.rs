@@ -222,7 +222,7 @@ pub fn write_report(acc: &Accumulator, out: &Path) -> Result<Summary> {
     };
     let figure = crate::plot::pr_figure(acc, "precision-recall at slack");
     write_atomic(&out.join("pr.svg"), figure.to_svg().as_bytes())?;
-    crate::qualitative::write_png(
+    crate::write_png(
         &image::DynamicImage::ImageRgb8(figure.to_image()),
         &out.join("pr.png"),
     )?;

@@ -140,13 +140,9 @@ pub fn resize_mask(m: &[bool], (w, h): (usize, usize), (tw, th): (usize, usize))
         .collect()
 }
 
-/// Writes `img` as a PNG at `path`.
+/// Writes `img` as a PNG at `path`, atomically.
 pub fn save_png(img: &RgbImage, path: &Path) -> Result<()> {
-    img.save_with_format(path, image::ImageFormat::Png)
-        .map_err(|e| Error::File {
-            path: path.to_path_buf(),
-            what: e.to_string(),
-        })
+    crate::write_png(&image::DynamicImage::ImageRgb8(img.clone()), path)
 }
 
 /// What [`encode_video`] made.

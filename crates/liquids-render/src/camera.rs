@@ -197,6 +197,9 @@ impl<'de> Deserialize<'de> for View {
     }
 }
 
+/// Largest image side accepted (pixels), for every camera.
+pub const MAX_SIDE: u32 = 8192;
+
 /// A rectangle facing the camera across its whole view: where the background plane stands.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlaneFrame {

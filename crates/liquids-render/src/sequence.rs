@@ -10,7 +10,8 @@ use std::time::Instant;
 
 use image::{ImageBuffer, Luma, Rgb, Rgba};
 use liquids_scene::{FramePoses, Scene};
-use liquids_sim::{pour, FramesReader, SimConfig};
+use liquids_sim::sim_dir::{PosesFile, SimMeta};
+use liquids_sim::{FramesReader, SimConfig};
 use serde::{Deserialize, Serialize};
 
 pub use crate::background::PLANE_BEHIND;
@@ -23,8 +24,7 @@ use crate::thermal::{self as thermal_cam, CalibrationBoard, ThermalConfig};
 use crate::trace::{self, default_lights, BackgroundPlane, Instance, LiquidOptics, Object, World};
 use crate::{io_err, Error, Result, CODE_VERSION};
 
-/// Largest image side accepted (pixels).
-pub const MAX_SIDE: u32 = 8192;
+pub use crate::camera::MAX_SIDE;
 
 /// Every render variable and setting of one sequence.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -466,16 +466,16 @@ fn load_environment(cfg: &RenderConfig) -> Result<Environment> {
 
 /// A simulation opened for rendering, with the frame range resolved.
 struct SimInput {
-    sim: pour::SimMeta,
-    poses: pour::PosesFile,
+    sim: SimMeta,
+    poses: PosesFile,
     reader: FramesReader,
     first: usize,
     end: usize,
 }
 
 fn open_sim(sim_dir: &Path, cfg: &RenderConfig) -> Result<SimInput> {
-    let sim = pour::read_meta(sim_dir).map_err(sim_err(sim_dir))?;
-    let poses = pour::read_poses(sim_dir).map_err(sim_err(sim_dir))?;
+    let sim = liquids_sim::sim_dir::read_meta(sim_dir).map_err(sim_err(sim_dir))?;
+    let poses = liquids_sim::sim_dir::read_poses(sim_dir).map_err(sim_err(sim_dir))?;
     let particles_path = sim_dir.join(&sim.files.particles);
     let reader = FramesReader::open(&particles_path).map_err(sim_err(sim_dir))?;
     let n = reader.len().min(poses.frames.len());

@@ -101,8 +101,8 @@ impl ThermalConfig {
                 why: why.into(),
             })
         };
-        if !(1..=crate::sequence::MAX_SIDE).contains(&self.width)
-            || !(1..=crate::sequence::MAX_SIDE).contains(&self.height)
+        if !(1..=crate::camera::MAX_SIDE).contains(&self.width)
+            || !(1..=crate::camera::MAX_SIDE).contains(&self.height)
         {
             return bad(
                 "thermal size",

@@ -3,24 +3,30 @@
 //!
 //! - [`pbf`]: the solver ([`Fluid`], [`SolverConfig`]);
 //! - [`collider`]: solids and continuous collision;
+//! - [`config`]: what determines a simulation ([`SimConfig`], [`Preset`]) and its figures;
 //! - [`pour`]: a pouring scene from `liquids-scene` simulated end to end ([`simulate`]);
+//! - [`sim_dir`]: the simulation directory's documents (`sim.json`, `poses.json`), readers and
+//!   writers;
 //! - [`frames`]: the particle-frame file format and its reader;
 //! - [`dam_break`]: the Martin & Moyce validation.
 //!
 //! Units: metres, seconds, kilograms per cubic metre.
 
 pub mod collider;
+pub mod config;
 pub mod dam_break;
 pub mod frames;
 pub mod kernel;
 pub mod neighbors;
 pub mod pbf;
 pub mod pour;
+pub mod sim_dir;
 
 pub use collider::{Collider, Motion};
+pub use config::{Preset, SimConfig, SimReport};
 pub use frames::{Frame, FramesReader, FramesWriter};
 pub use pbf::{Fluid, SolverConfig, SolverStats};
-pub use pour::{simulate, Preset, SimConfig, SimReport};
+pub use pour::simulate;
 
 /// The version of this code, written into every output.
 pub const CODE_VERSION: &str = concat!("liquids-sim ", env!("CARGO_PKG_VERSION"));

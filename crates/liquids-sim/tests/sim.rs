@@ -4,7 +4,7 @@ use std::path::Path;
 
 use liquids_scene::{ContainerKind, SceneConfig, Trajectory};
 use liquids_sim::dam_break::{self, DamBreakConfig};
-use liquids_sim::pour::{read_meta, read_poses};
+use liquids_sim::sim_dir::{read_meta, read_poses};
 use liquids_sim::{simulate, Error, FramesReader, Preset, SimConfig, SolverConfig};
 
 fn coarse_pour() -> SimConfig {
@@ -153,11 +153,26 @@ fn coarse_dam_break_follows_martin_and_moyce() {
         "MARE {}",
         r.mean_abs_relative_error
     );
-    // Moving the experiment's time origin can only help, within its bound.
+    // The aligned comparison: its figure is the mean of its own per-T errors, at a delay inside
+    // the bound; our front runs ahead of the experiment's (its release took time it did not
+    // record), so a strictly positive delay fits strictly better.
     let al = &r.aligned;
-    assert!(al.mean_abs_relative_error <= r.mean_abs_relative_error);
-    assert!((0.0..=cfg.max_time_offset_t).contains(&al.offset_t));
     assert_eq!(al.comparison.len(), r.comparison.len());
+    let mean = al
+        .comparison
+        .iter()
+        .map(|c| c.relative_error.abs())
+        .sum::<f64>()
+        / al.comparison.len() as f64;
+    assert!((mean - al.mean_abs_relative_error).abs() < 1e-12);
+    assert!((0.0..=cfg.max_time_offset_t).contains(&al.offset_t));
+    assert!(
+        al.offset_t > 0.0 && al.mean_abs_relative_error < 0.8 * r.mean_abs_relative_error,
+        "delay {} T: aligned {} plain {}",
+        al.offset_t,
+        al.mean_abs_relative_error,
+        r.mean_abs_relative_error
+    );
     // The front advances monotonically and the column drains.
     let s = &r.samples;
     assert!(s.windows(2).all(|w| w[1].1 >= w[0].1 - 0.003));

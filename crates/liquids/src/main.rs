@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 mod cmd;
+mod names;
 mod progress;
 
 /// Teach machines to see liquids: simulate pouring, render it, make datasets, train and run the networks.

@@ -564,8 +564,21 @@ fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
     assert!(pred.join("000005.png").exists() && pred.join("overlays/000005.png").exists());
     let mp4 = pred.join("side_by_side.mp4");
     let frames = pred.join("side_by_side");
-    assert!(mp4.exists() || frames.join("000000.png").exists());
-    if frames.exists() {
+    // An MP4 when ffmpeg is installed (CI installs it), else the frames: exactly one of them.
+    let has_ffmpeg = Command::new("ffmpeg")
+        .arg("-version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if has_ffmpeg {
+        assert!(
+            mp4.exists() && !frames.exists(),
+            "ffmpeg is installed but no MP4"
+        );
+        let head = std::fs::read(&mp4).unwrap();
+        assert_eq!(&head[4..8], b"ftyp", "not an MP4");
+    } else {
+        println!("ffmpeg not installed: checking the side-by-side frames instead of the MP4");
+        assert!(!mp4.exists());
         let f = image::open(frames.join("000000.png")).unwrap();
         assert_eq!((f.width(), f.height()), (3 * 256, 192));
     }

@@ -155,24 +155,31 @@ fn decode_with_ffmpeg(path: &Path, frames: usize) -> Result<Vec<Image>> {
 mod tests {
     use super::*;
 
+    /// Pixels whose colours differ by more than 0.05.
+    fn differing(a: &Image, b: &Image) -> usize {
+        a.pixels
+            .iter()
+            .zip(&b.pixels)
+            .filter(|(p, q)| (**p - **q).length() > 0.05)
+            .count()
+    }
+
     #[test]
     fn builtin_videos_move_and_differ() {
         for k in 0..BUILTIN {
             let a = builtin_video_frame(k, 0.0, (160, 120));
-            let b = builtin_video_frame(k, 1.0, (160, 120));
-            let changed = a
-                .pixels
-                .iter()
-                .zip(&b.pixels)
-                .filter(|(p, q)| (**p - **q).length() > 0.05)
-                .count();
+            let changed = differing(&a, &builtin_video_frame(k, 1.0, (160, 120)));
             assert!(
                 changed > 200,
                 "video {k} moved only {changed} pixels in 1 s"
             );
-            if k > 0 {
-                let prev = builtin_video_frame(k - 1, 0.0, (160, 120));
-                assert!((prev.mean() - a.mean()).length() > 0.01 || prev.pixels != a.pixels);
+            // Each video is a different scene: most pixels differ from every other video's.
+            for j in 0..k {
+                let differ = differing(&a, &builtin_video_frame(j, 0.0, (160, 120)));
+                assert!(
+                    differ > a.pixels.len() / 2,
+                    "videos {j} and {k} differ in only {differ} pixels"
+                );
             }
         }
     }

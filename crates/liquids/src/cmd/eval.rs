@@ -4,7 +4,11 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use liquids_data::Experiment;
 use liquids_eval::score::{pair_files, score_pairs, write_report, Task};
+use liquids_nets::training::Task as NetTask;
+
+use crate::names::names;
 
 #[derive(Parser)]
 pub struct Args {
@@ -18,8 +22,8 @@ pub struct Args {
     #[arg(long)]
     dataset: Option<PathBuf>,
     /// Experiment whose test part is scored: e1, e2, e3, e4.
-    #[arg(long, default_value = "e1")]
-    split: String,
+    #[arg(long, default_value = "e1", value_parser = names(&Experiment::ALL, Experiment::name))]
+    split: Experiment,
     /// Folder of predictions: per label X.png, X.png (8/16-bit grey probability) or X.npy.
     #[arg(long, requires = "labels")]
     predictions: Option<PathBuf>,
@@ -29,8 +33,8 @@ pub struct Args {
     /// detection (visible liquid, A = 255), tracking (all liquid from the segmented map; with a
     /// network) or both (all liquid from RGB; with a network); with --predictions, tracking
     /// and both score against all liquid (B = 255).
-    #[arg(long, default_value = "detection")]
-    task: String,
+    #[arg(long, default_value = "detection", value_parser = names(&NetTask::ALL, NetTask::name))]
+    task: NetTask,
     /// With --run/--checkpoint: 95 % confidence intervals from this many resamples of the test
     /// sequences (written to bootstrap.json).
     #[arg(long)]
@@ -68,7 +72,7 @@ fn parse_videos(s: &str) -> std::result::Result<Videos, String> {
 }
 
 pub fn run(a: Args, _quiet: bool) -> Result<()> {
-    let task: liquids_nets::training::Task = a.task.parse().context("--task")?;
+    let task = a.task;
     if a.slack.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
         anyhow::bail!(
             "--slack {:?}: slack levels must be non-negative numbers",
@@ -106,7 +110,7 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
         let dev = super::train::device("flex")?;
         let net = liquids_nets::checkpoint::load(&ckpt, None, None, &dev)
             .with_context(|| format!("loading {}", ckpt.display()))?;
-        let split: liquids_data::Experiment = a.split.parse().context("--split")?;
+        let split = a.split;
         let videos = match a.videos.unwrap_or(Videos::First(4)) {
             Videos::First(n) => Some(n),
             Videos::All => None,

@@ -10,6 +10,8 @@ use liquids_real::import::{import, ImportConfig, Threshold};
 use liquids_render::sequence::{parse_frames, parse_size};
 use liquids_render::{RenderConfig, View};
 
+use crate::names::names;
+
 #[derive(Parser)]
 pub struct Args {
     #[command(subcommand)]
@@ -118,8 +120,8 @@ enum Command {
         #[arg(long)]
         id: Option<String>,
         /// Its part in the detection experiments: train or test.
-        #[arg(long, default_value = "test")]
-        part: String,
+        #[arg(long, default_value = "test", value_parser = names(&Part::ALL, Part::name))]
+        part: Part,
         /// Replace a recording of the same id.
         #[arg(long)]
         replace: bool,
@@ -214,11 +216,6 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
                     .file_stem()
                     .map(|s| s.to_string_lossy().into_owned())
                     .context("--rgb has no name: give --id")?,
-            };
-            let part = match part.as_str() {
-                "train" => Part::Train,
-                "test" => Part::Test,
-                other => anyhow::bail!("--part {other}: train or test"),
             };
             let cfg = ImportConfig {
                 id,

@@ -73,7 +73,9 @@ fn config(args: &Args, scene: SceneConfig) -> Result<SimConfig> {
 }
 
 fn one(cfg: &SimConfig, out: &Path, label: &str, quiet: bool) -> Result<Option<SimReport>> {
-    if pour::is_done(out, cfg).with_context(|| format!("checking {}", out.display()))? {
+    if liquids_sim::sim_dir::is_done(out, cfg)
+        .with_context(|| format!("checking {}", out.display()))?
+    {
         if !quiet {
             eprintln!("{label}: {} is finished, skipping", out.display());
         }
@@ -123,7 +125,7 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
             let label = format!("[{}/{total}] {id}", k + 1);
             let report = match one(&cfg, &out, &label, quiet)? {
                 Some(r) => r,
-                None => pour::read_meta(&out)?.quality,
+                None => liquids_sim::sim_dir::read_meta(&out)?.quality,
             };
             leaks += report.leaks.particles_ever_inside;
             println!("{}", summary(&id, &report));

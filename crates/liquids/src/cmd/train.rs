@@ -8,23 +8,24 @@ use liquids_data::Experiment;
 use liquids_nets::training::{train, Task, TrainConfig};
 use liquids_nets::ModelKind;
 
+use crate::names::names;
 use crate::progress::bar;
 
 #[derive(Parser)]
 pub struct Args {
     /// cnn, mfcnn or lstm.
-    #[arg(long, default_value = "cnn")]
-    model: String,
+    #[arg(long, default_value = "cnn", value_parser = names(&ModelKind::ALL, ModelKind::name))]
+    model: ModelKind,
     /// detection (visible liquid from RGB), tracking (all liquid from the segmented map) or
     /// both (all liquid from RGB).
-    #[arg(long, default_value = "detection")]
-    task: String,
+    #[arg(long, default_value = "detection", value_parser = names(&Task::ALL, Task::name))]
+    task: Task,
     /// The dataset directory.
     #[arg(long)]
     dataset: Option<PathBuf>,
     /// Experiment whose training part is used: e1, e2, e3, e4.
-    #[arg(long, default_value = "e1")]
-    split: String,
+    #[arg(long, default_value = "e1", value_parser = names(&Experiment::ALL, Experiment::name))]
+    split: Experiment,
     /// Train on 160x160 crops around liquid (pre-training).
     #[arg(long)]
     crops: bool,
@@ -109,9 +110,7 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         let Some(dataset) = &a.dataset else {
             bail!("--dataset is required")
         };
-        let kind: ModelKind = a.model.parse().context("--model")?;
-        let task: Task = a.task.parse().context("--task")?;
-        let split: Experiment = a.split.parse().context("--split")?;
+        let (kind, task, split) = (a.model, a.task, a.split);
         let mut cfg = TrainConfig::paper(kind, task, dataset.clone(), split);
         cfg.crop = a.crops.then_some(160);
         cfg.init = a.init.clone();
