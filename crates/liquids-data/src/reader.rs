@@ -22,15 +22,9 @@ use crate::plan::{derive_seed, read_dataset_json, DatasetJson, Experiment, Part,
 use crate::real::{parse_real, RealDatasetJson, REAL_FORMAT};
 use crate::{Error, Result};
 
-/// What the network is asked to find.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Target {
-    /// Visible liquid (label A = 255).
-    Detection,
-    /// All liquid, visible or hidden (label B = 255).
-    Tracking,
-}
+/// What the network is asked to find: the one [`liquids_render::labels::Target`] of every
+/// crate (a reader's target is its truth: `Both` reads as all liquid, like `Tracking`).
+pub use liquids_render::labels::Target;
 
 /// What the network sees.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -49,6 +43,18 @@ pub enum Input {
 }
 
 impl Input {
+    /// What the network sees for `task`: the segmented 130x100 map for tracking, RGB for
+    /// detection and both.
+    pub fn of(task: Target) -> Input {
+        match task {
+            Target::Tracking => Input::Segmented {
+                width: 130,
+                height: 100,
+            },
+            Target::Detection | Target::Both => Input::Rgb,
+        }
+    }
+
     /// Number of channels.
     pub fn channels(&self) -> usize {
         match self {
@@ -124,12 +130,7 @@ pub fn load_frame(dir: &Path, k: usize, input: Input, target: Target) -> Result<
             for y in 0..height {
                 for x in 0..width {
                     let (sx, sy) = (nearest(x, width, lw), nearest(y, height, lh));
-                    let class = match labels.get_pixel(sx, sy)[3] {
-                        85 => 1,
-                        170 => 2,
-                        255 => 3,
-                        _ => 0,
-                    };
+                    let class = liquids_render::labels::visible_class(labels.get_pixel(sx, sy).0);
                     v[class * n + (y * width + x) as usize] = 1.0;
                 }
             }
@@ -137,15 +138,11 @@ pub fn load_frame(dir: &Path, k: usize, input: Input, target: Target) -> Result<
         }
     };
     // The target at the input's size (nearest, like the input).
-    let channel = match target {
-        Target::Detection => 3,
-        Target::Tracking => 2,
-    };
     let mut t = vec![0u8; (w * h) as usize];
     for y in 0..h {
         for x in 0..w {
             let px = labels.get_pixel(nearest(x, w, lw), nearest(y, h, lh));
-            t[(y * w + x) as usize] = (px[channel] == 255) as u8;
+            t[(y * w + x) as usize] = liquids_render::labels::mask(px.0, target) as u8;
         }
     }
     Ok(Sample {

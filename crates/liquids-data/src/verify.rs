@@ -4,6 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use liquids_render::labels::{mask, Label, Target};
 use liquids_render::RenderMeta;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -152,14 +153,11 @@ fn check_frames(
                 continue;
             }
             if let image::DynamicImage::ImageRgba8(l) = &img {
+                // Inside the convention, the visible object among those present, and no
+                // liquid in a negative sequence.
                 let odd = l.pixels().find(|px| {
-                    px.0[..3].iter().any(|&v| v != 0 && v != 255)
-                        || ![0, 85, 170, 255].contains(&px.0[3])
-                        || (!liquid && (px.0[2] != 0 || px.0[3] == 255))
-                        // The visible object is among those present.
-                        || (px.0[3] == 85 && px.0[0] != 255)
-                        || (px.0[3] == 170 && px.0[1] != 255)
-                        || (px.0[3] == 255 && px.0[2] != 255)
+                    Label::decode(px.0)
+                        .is_none_or(|lab| !lab.is_consistent() || (!liquid && lab.liquid))
                 });
                 if let Some(px) = odd {
                     bad(p.clone(), format!("label value {:?} is not allowed", px.0));
@@ -301,8 +299,8 @@ pub fn stats(root: &Path) -> Result<Stats> {
                     })?
                     .to_rgba8();
                 for q in img.pixels() {
-                    vis += (q[3] == 255) as u64;
-                    all += (q[2] == 255) as u64;
+                    vis += mask(q.0, Target::Detection) as u64;
+                    all += mask(q.0, Target::Tracking) as u64;
                 }
                 px += (img.width() * img.height()) as u64;
             }

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use liquids_data::{generate, DatasetConfig, Experiment, Phase, Shard};
-use liquids_nets::training::{latest_checkpoint, train, Task, TrainConfig};
+use liquids_nets::training::{latest_checkpoint, task_io, train, Task, TrainConfig};
 use liquids_nets::ModelKind;
 use serde::{Deserialize, Serialize};
 
@@ -249,7 +249,7 @@ pub fn run(
                     let mut q = Qualitative::new(
                         &dataset,
                         e,
-                        task.io().1,
+                        task.truth(),
                         &eval_dir,
                         QualitativeOptions::new(Some(0), display_name(kind)),
                         VideoEncoder::default(),
@@ -258,7 +258,7 @@ pub fn run(
                         &net,
                         &dataset,
                         e,
-                        task.io(),
+                        task_io(task),
                         &crate::DEFAULT_SLACKS,
                         &device,
                         &mut |f| q.visit(f),
@@ -321,7 +321,7 @@ fn experiment_grid(e: Experiment, dataset: &Path, out: &Path) -> Result<String> 
             )
         })
         .collect();
-    let img = compose_grid(dataset, nets[0].1.io().1, &rows, &columns)?;
+    let img = compose_grid(dataset, nets[0].1.truth(), &rows, &columns)?;
     let dir = out.join("figures");
     std::fs::create_dir_all(&dir).map_err(|source| Error::Io {
         path: dir.clone(),

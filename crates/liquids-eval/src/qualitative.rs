@@ -432,10 +432,7 @@ pub fn compose_grid(
     rows: &[Selected],
     columns: &[(String, PathBuf)],
 ) -> Result<RgbImage> {
-    let task = match target {
-        Target::Detection => crate::score::Task::Detection,
-        Target::Tracking => crate::score::Task::Tracking,
-    };
+    let task = target;
     // Tiles at the size of the first row's frame, scaled up by a whole factor.
     let mut tiles: Vec<Vec<RgbImage>> = Vec::with_capacity(rows.len());
     let mut size = None;

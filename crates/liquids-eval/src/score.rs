@@ -6,42 +6,34 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use liquids_render::labels::{mask, Label, CONVENTION};
+
 use crate::metric::{threshold, Accumulator, SlackSummary, THRESHOLDS};
 use crate::{write_atomic, Error, Result};
 
-/// Which liquid the truth is.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Task {
-    /// Visible liquid (label A = 255).
-    Detection,
-    /// All liquid (label B = 255).
-    Tracking,
-}
+/// Which liquid the truth is: [`Target::truth`] of the target (A = 255 for detection, B = 255
+/// for tracking and both).
+pub use liquids_data::Target;
 
-/// The truth mask of a label PNG (our RGBA convention), checking its values.
-pub fn read_truth(path: &Path, task: Task) -> Result<(usize, usize, Vec<bool>)> {
+/// The truth mask of a label PNG (our RGBA convention, [`liquids_render::labels`]), checking
+/// its values.
+pub fn read_truth(path: &Path, target: Target) -> Result<(usize, usize, Vec<bool>)> {
     let img = image::open(path)
         .map_err(|e| Error::File {
             path: path.to_path_buf(),
             what: e.to_string(),
         })?
         .to_rgba8();
-    if let Some(px) = img.pixels().find(|p| {
-        p.0[..3].iter().any(|&v| v != 0 && v != 255) || ![0, 85, 170, 255].contains(&p.0[3])
-    }) {
+    if let Some(px) = img.pixels().find(|p| Label::decode(p.0).is_none()) {
         return Err(Error::File {
             path: path.to_path_buf(),
-            what: format!("label value {:?} is outside the convention (R, G, B in {{0, 255}}, A in {{0, 85, 170, 255}})", px.0),
+            what: format!(
+                "label value {:?} is outside the convention ({CONVENTION})",
+                px.0
+            ),
         });
     }
-    let truth = img
-        .pixels()
-        .map(|p| match task {
-            Task::Detection => p.0[3] == 255,
-            Task::Tracking => p.0[2] == 255,
-        })
-        .collect();
+    let truth = img.pixels().map(|p| mask(p.0, target)).collect();
     Ok((img.width() as usize, img.height() as usize, truth))
 }
 
@@ -145,7 +137,7 @@ pub fn pair_files(predictions: &Path, labels: &Path) -> Result<Vec<(PathBuf, Pat
 /// Scores the pairs at `slacks`.
 pub fn score_pairs(
     pairs: &[(PathBuf, PathBuf)],
-    task: Task,
+    task: Target,
     slacks: &[f64],
 ) -> Result<Accumulator> {
     let per: Vec<Result<Accumulator>> = pairs

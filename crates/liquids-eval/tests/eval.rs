@@ -1,6 +1,6 @@
 //! Scoring files: PNG and .npy predictions, reports, and bad input.
 
-use liquids_eval::score::{pair_files, score_pairs, write_report, Task};
+use liquids_eval::score::{pair_files, score_pairs, write_report, Target};
 
 fn label(path: &std::path::Path, w: u32, h: u32, liquid: &[(u32, u32)], visible: bool) {
     let mut img = image::RgbaImage::new(w, h);
@@ -34,7 +34,7 @@ fn png_and_npy_predictions_score_and_bad_files_are_named() {
     v[3 * 8 + 5] = 0.9;
     liquids_nets::npy::write(&preds.join("000001.npy"), &[6, 8], &v).unwrap();
     let pairs = pair_files(&preds, &labels).unwrap();
-    let acc = score_pairs(&pairs, Task::Tracking, &[0.0, 1.0]).unwrap();
+    let acc = score_pairs(&pairs, Target::Tracking, &[0.0, 1.0]).unwrap();
     let (s0, s1) = (&acc.counts[0], &acc.counts[1]);
     assert_eq!(acc.frames, 2);
     // t = 0.5: predicted (2,2) and (5,3); truth (2,2), (3,2), (5,4).
@@ -44,7 +44,7 @@ fn png_and_npy_predictions_score_and_bad_files_are_named() {
     );
     assert_eq!((s1.correct[50], s1.found[50]), (2, 3));
     // Detection: frame 1's liquid is hidden (A = 0), so only frame 0's truth counts.
-    let det = score_pairs(&pairs, Task::Detection, &[0.0]).unwrap();
+    let det = score_pairs(&pairs, Target::Detection, &[0.0]).unwrap();
     assert_eq!(det.counts[0].truth, 2);
     let s = write_report(&acc, &out).unwrap();
     assert_eq!(s.frames, 2);
@@ -64,7 +64,7 @@ fn png_and_npy_predictions_score_and_bad_files_are_named() {
     bad.save(labels.join("000001.png")).unwrap();
     let e = score_pairs(
         &pair_files(&preds, &labels).unwrap(),
-        Task::Tracking,
+        Target::Tracking,
         &[0.0],
     )
     .unwrap_err()
@@ -73,7 +73,7 @@ fn png_and_npy_predictions_score_and_bad_files_are_named() {
     label(&labels.join("000001.png"), 9, 6, &[], true);
     let e = score_pairs(
         &pair_files(&preds, &labels).unwrap(),
-        Task::Tracking,
+        Target::Tracking,
         &[0.0],
     )
     .unwrap_err()

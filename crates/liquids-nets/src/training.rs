@@ -33,39 +33,15 @@ use crate::loss::{weighted_loss, LossWeights};
 use crate::model::{ModelKind, Net, NetConfig};
 use crate::{io_err, Error, Result};
 
-/// What the network learns.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Task {
-    /// Visible liquid from RGB (E1, E2).
-    Detection,
-    /// All liquid from the segmented 130x100 visible-object map (E3).
-    Tracking,
-    /// All liquid from RGB (E4).
-    Both,
+/// What the network learns: detection (visible liquid from RGB, E1 and E2), tracking (all
+/// liquid from the segmented 130x100 visible-object map, E3) or both (all liquid from RGB,
+/// E4). The one target enum of every crate.
+pub use liquids_data::reader::Target as Task;
+
+/// The reader input and target of `task`: what the network sees, and the truth it learns.
+pub fn task_io(task: Task) -> (Input, Target) {
+    (Input::of(task), task.truth())
 }
-
-impl Task {
-    /// All three.
-    pub const ALL: [Task; 3] = [Task::Detection, Task::Tracking, Task::Both];
-
-    /// The reader input and target of this task.
-    pub fn io(self) -> (Input, Target) {
-        match self {
-            Task::Detection => (Input::Rgb, Target::Detection),
-            Task::Tracking => (
-                Input::Segmented {
-                    width: 130,
-                    height: 100,
-                },
-                Target::Tracking,
-            ),
-            Task::Both => (Input::Rgb, Target::Tracking),
-        }
-    }
-}
-
-liquids_scene::cli_names!(Task, "task", { Detection => "detection", Tracking => "tracking", Both => "both" });
 
 /// Everything a training run depends on.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -142,7 +118,7 @@ impl TrainConfig {
     /// Checks the values.
     pub fn validate(&self) -> Result<()> {
         self.net.validate()?;
-        let (input, _) = self.task.io();
+        let (input, _) = task_io(self.task);
         if input.channels() != self.net.channels {
             return Err(Error::Config(format!(
                 "task {} takes {} input channels, the network has {}",
@@ -242,7 +218,7 @@ fn items_for(cfg: &TrainConfig) -> Result<Items> {
             cfg.split
         )));
     }
-    let (input, target) = cfg.task.io();
+    let (input, target) = task_io(cfg.task);
     let items = match cfg.net.kind {
         ModelKind::Cnn => Items::Frames(Arc::new(FrameDataset::new(
             &ds, &seqs, input, target, cfg.crop, cfg.seed,

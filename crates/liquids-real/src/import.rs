@@ -15,6 +15,7 @@ use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageDecoder, ImageEncoder};
 use liquids_data::plan::{Part, Splits};
 use liquids_data::real::{read_real, RealDatasetJson, Recording};
+use liquids_render::labels::{mask, Label, Target, Visible};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -567,12 +568,20 @@ fn import_into(
             let v = warp(&t, &map);
             let hot: Vec<bool> = v.iter().map(|&x| x as f64 >= threshold).collect();
             let m = remove_small_blobs(&open(&hot, w, h, cfg.open_px), w, h, cfg.min_blob_px);
+            // Hot is liquid, and seen (a real camera sees no hidden liquid); the containers
+            // are not labelled in real recordings.
+            let liquid = Label {
+                cup: false,
+                bowl: false,
+                liquid: true,
+                visible: Visible::Liquid,
+            }
+            .encode();
             let mut px = vec![0u8; 4 * w * h];
             let mut n = 0;
             for (p, &l) in px.chunks_exact_mut(4).zip(&m) {
                 if l {
-                    p[2] = 255;
-                    p[3] = 255;
+                    p.copy_from_slice(&liquid);
                     n += 1;
                 }
             }
@@ -694,8 +703,8 @@ pub fn label_iou(a: &Path, truth: &Path, truth_first: usize, n: usize) -> Result
                     what: format!("{:?}, the truth is {:?}", ia.dimensions(), it.dimensions()),
                 });
             }
-            let ma: Vec<bool> = ia.pixels().map(|p| p.0[2] == 255).collect();
-            let mt: Vec<bool> = it.pixels().map(|p| p.0[3] == 255).collect();
+            let ma: Vec<bool> = ia.pixels().map(|p| mask(p.0, Target::Tracking)).collect();
+            let mt: Vec<bool> = it.pixels().map(|p| mask(p.0, Target::Detection)).collect();
             Ok(crate::mask::intersection_union(&ma, &mt))
         })
         .collect();

@@ -17,6 +17,7 @@ use crate::background::environment::Environment;
 use crate::background::image::Image;
 use crate::bvh::{ray_meets_box, safe_recip, Bvh, Hit};
 use crate::camera::Camera;
+use crate::labels::{Label, Visible};
 use crate::optics::{fresnel, reflect, refract};
 use crate::ray::Ray;
 use crate::texture::Texture;
@@ -36,13 +37,13 @@ pub enum Object {
     Table,
 }
 
-/// Alpha value of the label image where each object is the visible one.
-pub fn alpha_of(object: Option<Object>) -> u8 {
+/// What the label image calls visible where `object` is the nearest one.
+pub fn visible_of(object: Option<Object>) -> Visible {
     match object {
-        Some(Object::Cup) => 85,
-        Some(Object::Bowl) => 170,
-        Some(Object::Liquid) => 255,
-        Some(Object::Table) | None => 0,
+        Some(Object::Cup) => Visible::Cup,
+        Some(Object::Bowl) => Visible::Bowl,
+        Some(Object::Liquid) => Visible::Liquid,
+        Some(Object::Table) | None => Visible::Nothing,
     }
 }
 
@@ -505,8 +506,13 @@ pub fn render_labels(world: &World, camera: &Camera) -> (Vec<[u8; 4]>, Vec<u16>)
                         nearest = Some((d[k], o));
                     }
                 }
-                let on = |k: usize| if d[k].is_finite() { 255 } else { 0 };
-                lrow[x] = [on(0), on(1), on(2), alpha_of(nearest.map(|n| n.1))];
+                lrow[x] = Label {
+                    cup: d[0].is_finite(),
+                    bowl: d[1].is_finite(),
+                    liquid: d[2].is_finite(),
+                    visible: visible_of(nearest.map(|n| n.1)),
+                }
+                .encode();
                 drow[x] = nearest.map_or(0, |(t, _)| {
                     (t * r.dir.dot(camera.forward) * 1000.0)
                         .round()

@@ -148,7 +148,7 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
     match a.command {
         Command::Nets { device } => nets(&device),
         Command::Eval { labels, frames } => {
-            use liquids_eval::score::{read_truth, Task};
+            use liquids_eval::score::{read_truth, Target};
             let mut files: Vec<PathBuf> = std::fs::read_dir(&labels)
                 .with_context(|| format!("reading {}", labels.display()))?
                 .filter_map(|e| e.ok().map(|e| e.path()))
@@ -158,7 +158,7 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
             anyhow::ensure!(!files.is_empty(), "{}: no label PNGs", labels.display());
             let truths: Vec<(usize, usize, Vec<bool>)> = files
                 .iter()
-                .map(|f| read_truth(f, Task::Tracking))
+                .map(|f| read_truth(f, Target::Tracking))
                 .collect::<liquids_eval::Result<_>>()?;
             let data: Vec<(Vec<f32>, Vec<bool>, usize, usize)> = (0..frames)
                 .map(|k| {

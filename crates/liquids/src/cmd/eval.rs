@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Parser;
 use liquids_data::Experiment;
-use liquids_eval::score::{pair_files, score_pairs, write_report, Task};
-use liquids_nets::training::Task as NetTask;
+use liquids_data::Target;
+use liquids_eval::score::{pair_files, score_pairs, write_report};
 
 use crate::names::names;
 
@@ -33,8 +33,8 @@ pub struct Args {
     /// detection (visible liquid, A = 255), tracking (all liquid from the segmented map; with a
     /// network) or both (all liquid from RGB; with a network); with --predictions, tracking
     /// and both score against all liquid (B = 255).
-    #[arg(long, default_value = "detection", value_parser = names(&NetTask::ALL, NetTask::name))]
-    task: NetTask,
+    #[arg(long, default_value = "detection", value_parser = names(&Target::ALL, Target::name))]
+    task: Target,
     /// With --run/--checkpoint: 95 % confidence intervals from this many resamples of the test
     /// sequences (written to bootstrap.json).
     #[arg(long)]
@@ -87,11 +87,8 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
         let Some(labels) = &a.labels else {
             anyhow::bail!("--labels is required with --predictions")
         };
-        let task = if task == liquids_nets::training::Task::Detection {
-            Task::Detection
-        } else {
-            Task::Tracking
-        };
+        // Scored against its truth: visible liquid for detection, all liquid otherwise.
+        let task = task.truth();
         let pairs = pair_files(pred, labels).context("pairing predictions with labels")?;
         score_pairs(&pairs, task, &a.slack).context("scoring")?
     } else {
@@ -123,7 +120,7 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
         let mut q = liquids_eval::qualitative::Qualitative::new(
             dataset,
             split,
-            task.io().1,
+            task.truth(),
             &a.out,
             liquids_eval::qualitative::QualitativeOptions::new(videos, title),
             encoder,
@@ -133,7 +130,7 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
             &net,
             dataset,
             split,
-            task.io(),
+            liquids_nets::training::task_io(task),
             &a.slack,
             &dev,
             &mut |f| q.visit(f),

@@ -154,7 +154,10 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
                         lab.dimensions()
                     );
                 }
-                let mask: Vec<bool> = lab.pixels().map(|p| p.0[2] == 255).collect();
+                let mask: Vec<bool> = lab
+                    .pixels()
+                    .map(|p| liquids_render::labels::mask(p.0, liquids_render::Target::Tracking))
+                    .collect();
                 panels.push(visual::mask_overlay(&img, &mask, visual::TRUTH_COLOUR));
             }
             panels.push(heat);
