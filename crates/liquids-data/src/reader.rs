@@ -13,6 +13,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver};
 use std::sync::Arc;
 
+use liquids_render::SequenceDir;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -100,8 +101,8 @@ pub fn rgb_to_chw(img: &image::RgbImage) -> Vec<f32> {
 
 /// Loads frame `k` of the sequence in `dir`.
 pub fn load_frame(dir: &Path, k: usize, input: Input, target: Target) -> Result<Sample> {
-    let file = format!("{k:06}.png");
-    let lp = dir.join("labels").join(&file);
+    let seq = SequenceDir::new(dir);
+    let lp = seq.labels(k);
     let labels = decode(&lp)?;
     let labels = labels.as_rgba8().ok_or_else(|| Error::Image {
         path: lp.clone(),
@@ -110,7 +111,7 @@ pub fn load_frame(dir: &Path, k: usize, input: Input, target: Target) -> Result<
     let (lw, lh) = labels.dimensions();
     let (w, h, channels, data) = match input {
         Input::Rgb => {
-            let rp = dir.join("rgb").join(&file);
+            let rp = seq.rgb(k);
             let rgb = decode(&rp)?;
             let rgb = rgb.as_rgb8().ok_or_else(|| Error::Image {
                 path: rp.clone(),

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use liquids_render::labels::{mask, Label, Target};
-use liquids_render::RenderMeta;
+use liquids_render::{frame_file, RenderMeta, SequenceDir};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -119,7 +119,7 @@ fn check_frames(
     bad: &mut dyn FnMut(PathBuf, String),
 ) {
     for k in frames {
-        let file = format!("{k:06}.png");
+        let file = frame_file(k);
         for sub in subs {
             let p = dir.join(sub).join(&file);
             if !p.exists() {
@@ -291,7 +291,7 @@ pub fn stats(root: &Path) -> Result<Stats> {
             }
             let (mut vis, mut all, mut px) = (0u64, 0u64, 0u64);
             for k in d.config.frames[0]..d.config.frames[1] {
-                let p = dir.join("labels").join(format!("{k:06}.png"));
+                let p = SequenceDir::new(&dir).labels(k);
                 let img = image::open(&p)
                     .map_err(|e| Error::Image {
                         path: p.clone(),

@@ -18,6 +18,7 @@ use image::{GrayImage, Luma, RgbImage};
 use liquids_data::generate::sequence_dir;
 use liquids_data::{Dataset, Experiment, Part, Target};
 use liquids_nets::ModelKind;
+use liquids_render::{frame_file, SequenceDir};
 use serde::{Deserialize, Serialize};
 
 use crate::network::FrameView;
@@ -280,7 +281,7 @@ impl Qualitative {
             std::fs::create_dir_all(&dir).map_err(io(&dir))?;
             self.current = Some((f.sequence.to_string(), dir));
         }
-        let rgb = read_rgb(&f.dir.join("rgb").join(format!("{:06}.png", f.frame)))?;
+        let rgb = read_rgb(&SequenceDir::new(&f.dir).rgb(f.frame))?;
         let (w, h) = (rgb.width() as usize, rgb.height() as usize);
         let truth = resize_mask(f.truth, (f.width, f.height), (w, h));
         let prob = resize_map(f.probability, (f.width, f.height), (w, h));
@@ -292,7 +293,7 @@ impl Qualitative {
         let titles = ["input", "labels", self.opts.title.as_str()];
         let frame = titled(&side_by_side(&panels), w as u32, &titles);
         if let Some((_, dir)) = &self.current {
-            let p = dir.join(format!("{:06}.png", f.frame));
+            let p = dir.join(frame_file(f.frame));
             crate::visual::save_png(&frame, &p)?;
         }
         Ok(())
@@ -437,11 +438,10 @@ pub fn compose_grid(
     let mut tiles: Vec<Vec<RgbImage>> = Vec::with_capacity(rows.len());
     let mut size = None;
     for r in rows {
-        let dir = sequence_dir(root, &r.sequence);
-        let file = format!("{:06}.png", r.frame);
-        let rgb = read_rgb(&dir.join("rgb").join(&file))?;
+        let dir = SequenceDir::new(sequence_dir(root, &r.sequence));
+        let rgb = read_rgb(&dir.rgb(r.frame))?;
         let (w, h) = (rgb.width() as usize, rgb.height() as usize);
-        let (lw, lh, truth) = crate::score::read_truth(&dir.join("labels").join(&file), task)?;
+        let (lw, lh, truth) = crate::score::read_truth(&dir.labels(r.frame), task)?;
         let truth = resize_mask(&truth, (lw, lh), (w, h));
         let mut row = vec![rgb.clone(), mask_overlay(&rgb, &truth, TRUTH_COLOUR)];
         for (_, sel) in columns {

@@ -16,6 +16,7 @@ use image::{ExtendedColorType, ImageDecoder, ImageEncoder};
 use liquids_data::plan::{Part, Splits};
 use liquids_data::real::{read_real, RealDatasetJson, Recording};
 use liquids_render::labels::{mask, Label, Target, Visible};
+use liquids_render::SequenceDir;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -563,7 +564,7 @@ fn import_into(
         .par_iter()
         .enumerate()
         .map(|(k, &(i, j))| {
-            let name = format!("{k:06}.png");
+            let seq = SequenceDir::new(&tmp);
             let t = read_thermal(j)?;
             let v = warp(&t, &map);
             let hot: Vec<bool> = v.iter().map(|&x| x as f64 >= threshold).collect();
@@ -585,14 +586,8 @@ fn import_into(
                     n += 1;
                 }
             }
-            save_png(
-                &tmp.join("labels").join(&name),
-                w,
-                h,
-                &px,
-                ExtendedColorType::Rgba8,
-            )?;
-            let dst = tmp.join("rgb").join(&name);
+            save_png(&seq.labels(k), w, h, &px, ExtendedColorType::Rgba8)?;
+            let dst = seq.rgb(k);
             let src = &rf.files[i];
             if rf.scratch {
                 std::fs::rename(src, &dst).map_err(io_err(&dst))?;
@@ -684,10 +679,8 @@ pub fn label_iou(a: &Path, truth: &Path, truth_first: usize, n: usize) -> Result
     let per: Vec<Result<(u64, u64)>> = (0..n)
         .into_par_iter()
         .map(|k| {
-            let pa = a.join("labels").join(format!("{k:06}.png"));
-            let pt = truth
-                .join("labels")
-                .join(format!("{:06}.png", truth_first + k));
+            let pa = SequenceDir::new(a).labels(k);
+            let pt = SequenceDir::new(truth).labels(truth_first + k);
             let read = |p: &Path| {
                 image::open(p)
                     .map(|i| i.to_rgba8())

@@ -18,6 +18,7 @@ pub use crate::background::PLANE_BEHIND;
 use crate::background::{Environment, PanoramaOptions, Source, Video};
 use crate::bvh::Bvh;
 use crate::camera::{sample_pattern, Camera, View};
+use crate::sequence_dir::SequenceDir;
 use crate::surface::{self, SurfaceConfig};
 use crate::texture::{self, Role, TABLE_TEXTURE};
 use crate::thermal::{self as thermal_cam, CalibrationBoard, ThermalConfig};
@@ -812,7 +813,7 @@ struct Rendered {
 fn write_rendered(dir: &Path, cfg: &RenderConfig, r: Rendered) -> Result<f64> {
     let t = Instant::now();
     if let (Some(img), Some(tc)) = (r.thermal, &cfg.thermal) {
-        let p = dir.join("thermal").join(format!("{:06}.png", r.k));
+        let p = SequenceDir::new(dir).thermal(r.k);
         save_png::<Luma<u16>>(&p, tc.width, tc.height, img)?;
     }
     write_frame(dir, r.k, cfg.width, cfg.height, r.rgb, r.labels, r.depth)?;
@@ -920,12 +921,8 @@ pub fn write_frame(
     labels: Vec<[u8; 4]>,
     depth: Vec<u16>,
 ) -> Result<()> {
-    let file = format!("{k:06}.png");
-    let (rp, lp, dp) = (
-        dir.join("rgb").join(&file),
-        dir.join("labels").join(&file),
-        dir.join("depth").join(&file),
-    );
+    let d = SequenceDir::new(dir);
+    let (rp, lp, dp) = (d.rgb(k), d.labels(k), d.depth(k));
     let (a, (b, c)) = rayon::join(
         || save_png::<Rgb<u8>>(&rp, width, height, rgb.into_flattened()),
         || {

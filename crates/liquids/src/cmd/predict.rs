@@ -163,7 +163,7 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
             panels.push(heat);
             visual::save_png(
                 &visual::side_by_side(&panels),
-                &video_frames.join(format!("{k:06}.png")),
+                &video_frames.join(liquids_render::frame_file(k)),
             )?;
         }
         if a.npy {
