@@ -177,9 +177,7 @@ fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
         path: path.to_path_buf(),
         what: e.to_string(),
     })?;
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, text).map_err(io_err(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io_err(path))
+    crate::write_atomic(path, text.as_bytes())
 }
 
 fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {

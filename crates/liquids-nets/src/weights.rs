@@ -107,13 +107,7 @@ pub fn write(path: &Path, w: &Weights, metadata: HashMap<String, String>) -> Res
             out.extend_from_slice(&v.to_le_bytes());
         }
     }
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    std::fs::write(&tmp, out).map_err(crate::io_err(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(crate::io_err(path))
+    crate::write_atomic(path, &out)
 }
 
 /// Checks `w` against the expected names and shapes; the error names every missing, extra

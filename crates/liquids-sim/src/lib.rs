@@ -15,6 +15,7 @@
 pub mod collider;
 pub mod config;
 pub mod dam_break;
+pub mod files;
 pub mod frames;
 pub mod kernel;
 pub mod neighbors;
@@ -104,13 +105,10 @@ pub type Result<T> = std::result::Result<T, Error>;
 
 /// Writes `bytes` to `path` atomically: to `.NAME.tmp` beside it, then renamed over it.
 pub(crate) fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    std::fs::write(&tmp, bytes).map_err(io_err(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io_err(path))
+    files::write_atomic(path, bytes).map_err(|e| Error::Io {
+        path: e.path,
+        source: e.source,
+    })
 }
 
 pub(crate) fn io_err(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
