@@ -62,10 +62,14 @@ pub type Result<T> = std::result::Result<T, Error>;
 
 /// Writes `bytes` to `path` atomically (the project's one rule: `liquids_sim::files`).
 pub(crate) fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    liquids_sim::files::write_atomic(path, bytes).map_err(|e| Error::Io {
+    liquids_sim::files::write_atomic(path, bytes).map_err(path_err)
+}
+
+pub(crate) fn path_err(e: liquids_sim::files::PathError) -> Error {
+    Error::Io {
         path: e.path,
         source: e.source,
-    })
+    }
 }
 
 pub(crate) fn io_err(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {

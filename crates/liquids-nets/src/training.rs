@@ -430,11 +430,8 @@ fn save_checkpoint(
 ) -> Result<()> {
     let name = format!("checkpoints/{:08}", state.iteration);
     let dir = run.join(&name);
-    let tmp = run.join(format!("checkpoints/.{:08}.partial", state.iteration));
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(io_err(&tmp))?;
-    }
-    std::fs::create_dir_all(&tmp).map_err(io_err(&tmp))?;
+    let staged = liquids_sim::files::Staged::begin(&dir).map_err(crate::path_err)?;
+    let tmp = staged.path().to_path_buf();
     let fmt = |p: &Path, e: String| Error::Format {
         path: p.to_path_buf(),
         what: e,
@@ -454,10 +451,9 @@ fn save_checkpoint(
     std::fs::write(&op, &*bytes).map_err(io_err(&op))?;
     checkpoint::save(net, &tmp.join("weights.safetensors"))?;
     write_json(&tmp.join("state.json"), state)?;
-    if dir.exists() {
-        std::fs::remove_dir_all(&dir).map_err(io_err(&dir))?;
-    }
-    std::fs::rename(&tmp, &dir).map_err(io_err(&dir))?;
+    staged
+        .commit(liquids_sim::files::Existing::Replace)
+        .map_err(crate::path_err)?;
     write_json(
         &run.join("latest.json"),
         &serde_json::json!({ "checkpoint": name }),

@@ -108,6 +108,13 @@ pub enum Error {
 /// Result with this crate's [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
 
+pub(crate) fn path_err(e: liquids_sim::files::PathError) -> Error {
+    Error::Io {
+        path: e.path,
+        source: e.source,
+    }
+}
+
 pub(crate) fn io_err(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
     move |source| Error::Io {
         path: path.to_path_buf(),

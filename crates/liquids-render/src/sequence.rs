@@ -10,6 +10,7 @@ use std::time::Instant;
 
 use image::{ImageBuffer, Luma, Rgb, Rgba};
 use liquids_scene::{FramePoses, Scene};
+use liquids_sim::files::{Existing, Staged};
 use liquids_sim::sim_dir::{PosesFile, SimMeta};
 use liquids_sim::{FramesReader, SimConfig};
 use serde::{Deserialize, Serialize};
@@ -23,7 +24,7 @@ use crate::surface::{self, SurfaceConfig};
 use crate::texture::{self, Role, TABLE_TEXTURE};
 use crate::thermal::{self as thermal_cam, CalibrationBoard, ThermalConfig};
 use crate::trace::{self, default_lights, BackgroundPlane, Instance, LiquidOptics, Object, World};
-use crate::{io_err, Error, Result, CODE_VERSION};
+use crate::{io_err, path_err, Error, Result, CODE_VERSION};
 
 pub use crate::camera::MAX_SIDE;
 
@@ -631,19 +632,8 @@ pub fn render_sequence(
         assets.scene.focus(),
         &cfg.panorama_options(),
     )?;
-    let name = out
-        .file_name()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "sequence".into());
-    let parent = out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).map_err(io_err(parent))?;
-    let tmp = parent.join(format!(".{name}.partial"));
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(io_err(&tmp))?;
-    }
+    let staged = Staged::begin(out).map_err(path_err)?;
+    let tmp = staged.path().to_path_buf();
     for sub in ["rgb", "labels", "depth"] {
         let d = tmp.join(sub);
         std::fs::create_dir_all(&d).map_err(io_err(&d))?;
@@ -777,10 +767,7 @@ pub fn render_sequence(
     std::fs::write(&timing_path, timing_json).map_err(io_err(&timing_path))?;
     let mp = tmp.join("meta.json");
     std::fs::write(&mp, &meta_json).map_err(io_err(&mp))?;
-    if out.exists() {
-        std::fs::remove_dir(out).map_err(io_err(out))?;
-    }
-    std::fs::rename(&tmp, out).map_err(io_err(out))?;
+    staged.commit(Existing::ReplaceEmpty).map_err(path_err)?;
     Ok(RenderReport {
         skipped: false,
         timing,

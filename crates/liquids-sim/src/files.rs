@@ -1,5 +1,6 @@
-//! Writing files so that an interrupted run never leaves a half-written one: one rule for the
-//! whole project (every crate's `write_atomic` is this one).
+//! Writing files and directories so that an interrupted run never leaves a half-written one:
+//! one rule for the whole project (every crate's `write_atomic` is [`write_atomic`], and every
+//! directory assembled before it appears is a [`Staged`] one).
 //!
 //! The bytes go to `.NAME.PID.partial` in the same folder (the process id keeps concurrent
 //! shard processes apart), which is then renamed over `NAME`: a reader sees the old file, no
@@ -40,6 +41,78 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PathError> {
             source,
         }
     })
+}
+
+/// What [`Staged::commit`] does with a directory already at the final path.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Existing {
+    /// Replace it only if it is empty (callers refuse non-empty outputs beforehand).
+    ReplaceEmpty,
+    /// Replace it whatever it holds (a checkpoint rewritten at the same iteration).
+    Replace,
+}
+
+/// A directory assembled as `.NAME.partial/` beside its final path `NAME` and renamed into
+/// place when complete, so a directory with the final name is always a finished one. A stale
+/// `.NAME.partial/` of an interrupted run is removed when the next run begins it.
+#[derive(Debug)]
+pub struct Staged {
+    out: PathBuf,
+    tmp: PathBuf,
+}
+
+impl Staged {
+    /// Begins `out`: creates its parent and an empty `.NAME.partial/` beside it.
+    pub fn begin(out: &Path) -> Result<Staged, PathError> {
+        let err = |p: &Path| {
+            let p = p.to_path_buf();
+            move |source| PathError { path: p, source }
+        };
+        let name = out
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "output".into());
+        let parent = out
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        std::fs::create_dir_all(parent).map_err(err(parent))?;
+        let tmp = parent.join(format!(".{name}.partial"));
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(err(&tmp))?;
+        }
+        std::fs::create_dir(&tmp).map_err(err(&tmp))?;
+        Ok(Staged {
+            out: out.to_path_buf(),
+            tmp,
+        })
+    }
+
+    /// Where to write its contents.
+    pub fn path(&self) -> &Path {
+        &self.tmp
+    }
+
+    /// Renames it to its final path, first removing what is there as `existing` allows.
+    pub fn commit(self, existing: Existing) -> Result<(), PathError> {
+        let err = |p: &Path| {
+            let p = p.to_path_buf();
+            move |source| PathError { path: p, source }
+        };
+        if self.out.exists() {
+            match existing {
+                Existing::ReplaceEmpty => std::fs::remove_dir(&self.out),
+                Existing::Replace => std::fs::remove_dir_all(&self.out),
+            }
+            .map_err(err(&self.out))?;
+        }
+        std::fs::rename(&self.tmp, &self.out).map_err(err(&self.out))
+    }
+
+    /// Removes it (after a failure); errors are ignored, as the next run removes it anyway.
+    pub fn abandon(self) {
+        let _ = std::fs::remove_dir_all(&self.tmp);
+    }
 }
 
 #[cfg(test)]

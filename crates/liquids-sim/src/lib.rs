@@ -105,10 +105,14 @@ pub type Result<T> = std::result::Result<T, Error>;
 
 /// Writes `bytes` to `path` atomically: to `.NAME.tmp` beside it, then renamed over it.
 pub(crate) fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    files::write_atomic(path, bytes).map_err(|e| Error::Io {
+    files::write_atomic(path, bytes).map_err(path_err)
+}
+
+pub(crate) fn path_err(e: files::PathError) -> Error {
+    Error::Io {
         path: e.path,
         source: e.source,
-    })
+    }
 }
 
 pub(crate) fn io_err(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {

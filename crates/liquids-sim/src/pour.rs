@@ -4,7 +4,7 @@
 //! The directory is assembled under a temporary name beside it and renamed when complete, so a
 //! directory with the final name is always a finished simulation.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -15,13 +15,14 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::collider::Collider;
 pub use crate::config::{Fractions, Leaks, Preset, SimConfig, SimReport, Volumes};
+use crate::files::{Existing, Staged};
 use crate::frames::{write_ply, Frame, FramesWriter};
 use crate::pbf::{Fluid, SolverStats};
 pub use crate::sim_dir::{
     is_done, read_meta, read_poses, Files, Geometry, PosesFile, SimMeta, SimTiming,
 };
 use crate::sim_dir::{is_empty_dir, write_outputs};
-use crate::{io_err, Error, Result};
+use crate::{io_err, path_err, Error, Result};
 
 /// The colliders of a pouring scene: the moving source, the target, the table.
 pub fn scene_colliders(scene: &Arc<Scene>) -> Vec<Collider> {
@@ -126,28 +127,14 @@ pub fn simulate(
         std::fs::remove_dir(out).map_err(io_err(out))?;
     }
     let started = Instant::now();
-    let name = out
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "sim".into());
-    let parent = match out.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    std::fs::create_dir_all(&parent).map_err(io_err(&parent))?;
-    let tmp = parent.join(format!(".{name}.partial"));
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(io_err(&tmp))?;
-    }
-    std::fs::create_dir(&tmp).map_err(io_err(&tmp))?;
-    let result = run(cfg, &tmp, progress, started);
-    match result {
+    let staged = Staged::begin(out).map_err(path_err)?;
+    match run(cfg, staged.path(), progress, started) {
         Ok(report) => {
-            std::fs::rename(&tmp, out).map_err(io_err(out))?;
+            staged.commit(Existing::ReplaceEmpty).map_err(path_err)?;
             Ok(report)
         }
         Err(e) => {
-            let _ = std::fs::remove_dir_all(&tmp);
+            staged.abandon();
             Err(e)
         }
     }
