@@ -17,6 +17,7 @@ use liquids_data::plan::{Part, Splits};
 use liquids_data::real::{read_real, RealDatasetJson, Recording};
 use liquids_render::labels::{mask, Label, Target, Visible};
 use liquids_render::SequenceDir;
+use liquids_sim::files::{Existing, Staged};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -352,8 +353,12 @@ pub fn import(
             why: "must be a plain directory name".into(),
         });
     }
-    let tmp = root.join("sequences").join(format!(".{}.partial", cfg.id));
-    let r = import_into(rgb, thermal, calib_path, root, &tmp, cfg, progress);
+    let staged = Staged::begin(&root.join("sequences").join(&cfg.id)).map_err(|e| Error::Io {
+        path: e.path,
+        source: e.source,
+    })?;
+    let tmp = staged.path().to_path_buf();
+    let r = import_into(rgb, thermal, calib_path, root, staged, cfg, progress);
     if r.is_err() && tmp.exists() {
         let _ = std::fs::remove_dir_all(&tmp);
     }
@@ -365,11 +370,13 @@ fn import_into(
     thermal: &Path,
     calib_path: &Path,
     root: &Path,
-    tmp: &Path,
+    staged: Staged,
     cfg: &ImportConfig,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<ImportReport> {
     let start = Instant::now();
+    let tmp = staged.path().to_path_buf();
+    let tmp = tmp.as_path();
     let calib = Calibration::read(calib_path)?;
     // The dataset: a real one or none yet.
     let mut ds = match std::fs::metadata(root.join("dataset.json")) {
@@ -388,9 +395,6 @@ fn import_into(
             path: seq_dir,
             what: "this recording is already imported (pass --replace to import it again)".into(),
         });
-    }
-    if tmp.exists() {
-        std::fs::remove_dir_all(tmp).map_err(io_err(tmp))?;
     }
     for d in ["rgb", "labels"] {
         let p = tmp.join(d);
@@ -650,10 +654,11 @@ fn import_into(
         what: e.to_string(),
     })?;
     std::fs::write(&meta, text).map_err(io_err(&meta))?;
-    if seq_dir.exists() {
-        std::fs::remove_dir_all(&seq_dir).map_err(io_err(&seq_dir))?;
-    }
-    std::fs::rename(tmp, &seq_dir).map_err(io_err(&seq_dir))?;
+    // A recording being replaced (--replace) goes as the new one takes its place.
+    staged.commit(Existing::Replace).map_err(|e| Error::Io {
+        path: e.path,
+        source: e.source,
+    })?;
     let part = Some(cfg.part);
     ds.upsert(Recording {
         id: cfg.id.clone(),
