@@ -181,10 +181,7 @@ pub fn write_dataset_json(root: &Path, d: &DatasetJson) -> Result<()> {
 /// Writes `bytes` to `path` under a temporary name unique to this process (shards may write
 /// at the same moment), then renames it; creates the parent directory.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    liquids_sim::files::write_atomic(path, bytes).map_err(|e| Error::Io {
-        path: e.path,
-        source: e.source,
-    })
+    Ok(liquids_sim::files::write_atomic(path, bytes)?)
 }
 
 /// Generates this shard's part of the dataset of `cfg` into `root`.

@@ -99,6 +99,15 @@ pub enum Error {
     OutputExists(std::path::PathBuf),
 }
 
+impl From<liquids_sim::files::PathError> for Error {
+    fn from(e: liquids_sim::files::PathError) -> Error {
+        Error::Io {
+            path: e.path,
+            source: e.source,
+        }
+    }
+}
+
 /// Result with this crate's [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
 

@@ -43,17 +43,30 @@ pub enum Error {
     },
 }
 
+impl From<liquids_sim::files::PathError> for Error {
+    fn from(e: liquids_sim::files::PathError) -> Error {
+        Error::Io {
+            path: e.path,
+            source: e.source,
+        }
+    }
+}
+
 /// Result with this crate's [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
 
 /// Encodes `img` as PNG and writes it atomically ([`write_atomic`]).
 pub fn write_png(img: &image::DynamicImage, path: &std::path::Path) -> Result<()> {
+    write_png_with(path, |w| img.write_to(w, image::ImageFormat::Png))
+}
+
+/// [`write_png`] of the bytes `encode` writes.
+pub(crate) fn write_png_with(
+    path: &std::path::Path,
+    encode: impl FnOnce(&mut std::io::Cursor<&mut Vec<u8>>) -> image::ImageResult<()>,
+) -> Result<()> {
     let mut bytes = Vec::new();
-    img.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    )
-    .map_err(|e| Error::File {
+    encode(&mut std::io::Cursor::new(&mut bytes)).map_err(|e| Error::File {
         path: path.to_path_buf(),
         what: e.to_string(),
     })?;
@@ -63,8 +76,5 @@ pub fn write_png(img: &image::DynamicImage, path: &std::path::Path) -> Result<()
 /// Writes `bytes` to `path` under a temporary name in the same folder, then renames it, so
 /// that `path` is either absent, the old file or the whole new one.
 pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    liquids_sim::files::write_atomic(path, bytes).map_err(|e| Error::Io {
-        path: e.path,
-        source: e.source,
-    })
+    Ok(liquids_sim::files::write_atomic(path, bytes)?)
 }

@@ -142,7 +142,7 @@ pub fn resize_mask(m: &[bool], (w, h): (usize, usize), (tw, th): (usize, usize))
 
 /// Writes `img` as a PNG at `path`, atomically.
 pub fn save_png(img: &RgbImage, path: &Path) -> Result<()> {
-    crate::write_png(&image::DynamicImage::ImageRgb8(img.clone()), path)
+    crate::write_png_with(path, |w| img.write_to(w, image::ImageFormat::Png))
 }
 
 /// What [`encode_video`] made.

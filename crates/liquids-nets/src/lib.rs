@@ -62,13 +62,15 @@ pub type Result<T> = std::result::Result<T, Error>;
 
 /// Writes `bytes` to `path` atomically (the project's one rule: `liquids_sim::files`).
 pub(crate) fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    liquids_sim::files::write_atomic(path, bytes).map_err(path_err)
+    Ok(liquids_sim::files::write_atomic(path, bytes)?)
 }
 
-pub(crate) fn path_err(e: liquids_sim::files::PathError) -> Error {
-    Error::Io {
-        path: e.path,
-        source: e.source,
+impl From<liquids_sim::files::PathError> for Error {
+    fn from(e: liquids_sim::files::PathError) -> Error {
+        Error::Io {
+            path: e.path,
+            source: e.source,
+        }
     }
 }
 

@@ -430,7 +430,7 @@ fn save_checkpoint(
 ) -> Result<()> {
     let name = format!("checkpoints/{:08}", state.iteration);
     let dir = run.join(&name);
-    let staged = liquids_sim::files::Staged::begin(&dir).map_err(crate::path_err)?;
+    let staged = liquids_sim::files::Staged::begin(&dir)?;
     let tmp = staged.path().to_path_buf();
     let fmt = |p: &Path, e: String| Error::Format {
         path: p.to_path_buf(),
@@ -451,9 +451,7 @@ fn save_checkpoint(
     std::fs::write(&op, &*bytes).map_err(io_err(&op))?;
     checkpoint::save(net, &tmp.join("weights.safetensors"))?;
     write_json(&tmp.join("state.json"), state)?;
-    staged
-        .commit(liquids_sim::files::Existing::Replace)
-        .map_err(crate::path_err)?;
+    staged.commit(liquids_sim::files::Existing::Replace)?;
     write_json(
         &run.join("latest.json"),
         &serde_json::json!({ "checkpoint": name }),

@@ -353,10 +353,7 @@ pub fn import(
             why: "must be a plain directory name".into(),
         });
     }
-    let staged = Staged::begin(&root.join("sequences").join(&cfg.id)).map_err(|e| Error::Io {
-        path: e.path,
-        source: e.source,
-    })?;
+    let staged = Staged::begin(&root.join("sequences").join(&cfg.id))?;
     let tmp = staged.path().to_path_buf();
     let r = import_into(rgb, thermal, calib_path, root, staged, cfg, progress);
     if r.is_err() && tmp.exists() {
@@ -655,10 +652,7 @@ fn import_into(
     })?;
     std::fs::write(&meta, text).map_err(io_err(&meta))?;
     // A recording being replaced (--replace) goes as the new one takes its place.
-    staged.commit(Existing::Replace).map_err(|e| Error::Io {
-        path: e.path,
-        source: e.source,
-    })?;
+    staged.commit(Existing::Replace)?;
     let part = Some(cfg.part);
     ds.upsert(Recording {
         id: cfg.id.clone(),

@@ -61,6 +61,15 @@ pub enum Error {
     Data(#[from] liquids_data::Error),
 }
 
+impl From<liquids_sim::files::PathError> for Error {
+    fn from(e: liquids_sim::files::PathError) -> Error {
+        Error::Io {
+            path: e.path,
+            source: e.source,
+        }
+    }
+}
+
 /// Result with this crate's [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
 

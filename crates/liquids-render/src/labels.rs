@@ -66,6 +66,17 @@ impl Visible {
         self as usize
     }
 
+    /// The object an alpha value names; `None` outside the convention.
+    pub fn from_alpha(a: u8) -> Option<Visible> {
+        match a {
+            ALPHA_NONE => Some(Visible::Nothing),
+            ALPHA_CUP => Some(Visible::Cup),
+            ALPHA_BOWL => Some(Visible::Bowl),
+            ALPHA_LIQUID => Some(Visible::Liquid),
+            _ => None,
+        }
+    }
+
     fn alpha(self) -> u8 {
         match self {
             Visible::Nothing => ALPHA_NONE,
@@ -108,18 +119,11 @@ impl Label {
             255 => Some(true),
             _ => None,
         };
-        let visible = match px[3] {
-            ALPHA_NONE => Visible::Nothing,
-            ALPHA_CUP => Visible::Cup,
-            ALPHA_BOWL => Visible::Bowl,
-            ALPHA_LIQUID => Visible::Liquid,
-            _ => return None,
-        };
         Some(Label {
             cup: bit(px[0])?,
             bowl: bit(px[1])?,
             liquid: bit(px[2])?,
-            visible,
+            visible: Visible::from_alpha(px[3])?,
         })
     }
 
@@ -147,12 +151,7 @@ pub fn mask(px: [u8; 4], target: Target) -> bool {
 /// The visible object's class (0 nothing, 1 cup, 2 bowl, 3 liquid) of `px`; an alpha outside
 /// the convention counts as nothing.
 pub fn visible_class(px: [u8; 4]) -> usize {
-    match px[3] {
-        ALPHA_CUP => 1,
-        ALPHA_BOWL => 2,
-        ALPHA_LIQUID => 3,
-        _ => 0,
-    }
+    Visible::from_alpha(px[3]).map_or(0, Visible::class)
 }
 
 #[cfg(test)]

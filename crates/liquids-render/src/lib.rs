@@ -108,10 +108,12 @@ pub enum Error {
 /// Result with this crate's [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
 
-pub(crate) fn path_err(e: liquids_sim::files::PathError) -> Error {
-    Error::Io {
-        path: e.path,
-        source: e.source,
+impl From<liquids_sim::files::PathError> for Error {
+    fn from(e: liquids_sim::files::PathError) -> Error {
+        Error::Io {
+            path: e.path,
+            source: e.source,
+        }
     }
 }
 

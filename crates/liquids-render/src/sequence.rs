@@ -24,7 +24,7 @@ use crate::surface::{self, SurfaceConfig};
 use crate::texture::{self, Role, TABLE_TEXTURE};
 use crate::thermal::{self as thermal_cam, CalibrationBoard, ThermalConfig};
 use crate::trace::{self, default_lights, BackgroundPlane, Instance, LiquidOptics, Object, World};
-use crate::{io_err, path_err, Error, Result, CODE_VERSION};
+use crate::{io_err, Error, Result, CODE_VERSION};
 
 pub use crate::camera::MAX_SIDE;
 
@@ -220,36 +220,20 @@ impl RenderConfig {
             t.validate()?;
         }
         for (name, src) in [("background", &self.background), ("env", &self.env)] {
-            if let Source::Builtin(k) = src {
-                if *k >= crate::background::BUILTIN {
-                    return bad(
-                        name,
-                        k.to_string(),
-                        format!(
-                            "the procedural built-ins are 0..{}",
-                            crate::background::BUILTIN - 1
-                        ),
-                    );
-                }
+            if let Some(b) = src.builtin().filter(|b| !b.is_valid()) {
+                return bad(
+                    name,
+                    b.to_string(),
+                    format!(
+                        "the procedural built-ins are 0..{}",
+                        crate::background::BUILTIN - 1
+                    ),
+                );
             }
         }
         if let Some(ev) = self.env_exposure_ev {
+            // Whether any panorama is HDR, only loading tells (`load_environment`).
             crate::background::environment::check_exposure(ev)?;
-            let hdr_capable = |s: &Source| match s {
-                Source::Builtin(_) => false,
-                Source::Photo(_) => true,
-                // Only decoding tells; the environment's load checks it then.
-                Source::Path(_) => true,
-            };
-            if !hdr_capable(&self.env) && !matches!(self.background, Source::Photo(_)) {
-                return bad(
-                    "env_exposure_ev",
-                    ev.to_string(),
-                    "applies to HDR panoramas (EXR, HDR, the real built-ins), and the \
-                     procedural panorama and background chosen are 8-bit display values"
-                        .into(),
-                );
-            }
         }
         self.surface.validate()
     }
@@ -532,6 +516,7 @@ pub fn export_scene(sim_dir: &Path, cfg: &RenderConfig, dir: &Path) -> Result<()
         1,
         &camera,
         scene.focus(),
+        (&cfg.env, &env),
         &cfg.panorama_options(),
     )?
     .frame(0, poses.fps as f32)?;
@@ -630,9 +615,10 @@ pub fn render_sequence(
         end - first,
         &camera,
         assets.scene.focus(),
+        (&cfg.env, &*assets.env),
         &cfg.panorama_options(),
     )?;
-    let staged = Staged::begin(out).map_err(path_err)?;
+    let staged = Staged::begin(out)?;
     let tmp = staged.path().to_path_buf();
     for sub in ["rgb", "labels", "depth"] {
         let d = tmp.join(sub);
@@ -767,7 +753,7 @@ pub fn render_sequence(
     std::fs::write(&timing_path, timing_json).map_err(io_err(&timing_path))?;
     let mp = tmp.join("meta.json");
     std::fs::write(&mp, &meta_json).map_err(io_err(&mp))?;
-    staged.commit(Existing::ReplaceEmpty).map_err(path_err)?;
+    staged.commit(Existing::ReplaceEmpty)?;
     Ok(RenderReport {
         skipped: false,
         timing,

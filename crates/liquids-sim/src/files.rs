@@ -17,29 +17,30 @@ pub struct PathError {
     pub source: std::io::Error,
 }
 
+/// Tags an I/O error with `path`.
+fn at(path: &Path) -> impl FnOnce(std::io::Error) -> PathError + '_ {
+    move |source| PathError {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
 /// Writes `bytes` to `path` atomically (see the module doc), creating its folder if needed.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PathError> {
-    let err = |p: &Path| {
-        let p = p.to_path_buf();
-        move |source| PathError { path: p, source }
-    };
     let parent = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).map_err(err(parent))?;
+    std::fs::create_dir_all(parent).map_err(at(parent))?;
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let tmp = parent.join(format!(".{name}.{}.partial", std::process::id()));
-    std::fs::write(&tmp, bytes).map_err(err(&tmp))?;
+    std::fs::write(&tmp, bytes).map_err(at(&tmp))?;
     std::fs::rename(&tmp, path).map_err(|source| {
         let _ = std::fs::remove_file(&tmp);
-        PathError {
-            path: path.to_path_buf(),
-            source,
-        }
+        at(path)(source)
     })
 }
 
@@ -64,10 +65,6 @@ pub struct Staged {
 impl Staged {
     /// Begins `out`: creates its parent and an empty `.NAME.partial/` beside it.
     pub fn begin(out: &Path) -> Result<Staged, PathError> {
-        let err = |p: &Path| {
-            let p = p.to_path_buf();
-            move |source| PathError { path: p, source }
-        };
         let name = out
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
@@ -76,12 +73,12 @@ impl Staged {
             .parent()
             .filter(|p| !p.as_os_str().is_empty())
             .unwrap_or(Path::new("."));
-        std::fs::create_dir_all(parent).map_err(err(parent))?;
+        std::fs::create_dir_all(parent).map_err(at(parent))?;
         let tmp = parent.join(format!(".{name}.partial"));
         if tmp.exists() {
-            std::fs::remove_dir_all(&tmp).map_err(err(&tmp))?;
+            std::fs::remove_dir_all(&tmp).map_err(at(&tmp))?;
         }
-        std::fs::create_dir(&tmp).map_err(err(&tmp))?;
+        std::fs::create_dir(&tmp).map_err(at(&tmp))?;
         Ok(Staged {
             out: out.to_path_buf(),
             tmp,
@@ -95,18 +92,14 @@ impl Staged {
 
     /// Renames it to its final path, first removing what is there as `existing` allows.
     pub fn commit(self, existing: Existing) -> Result<(), PathError> {
-        let err = |p: &Path| {
-            let p = p.to_path_buf();
-            move |source| PathError { path: p, source }
-        };
         if self.out.exists() {
             match existing {
                 Existing::ReplaceEmpty => std::fs::remove_dir(&self.out),
                 Existing::Replace => std::fs::remove_dir_all(&self.out),
             }
-            .map_err(err(&self.out))?;
+            .map_err(at(&self.out))?;
         }
-        std::fs::rename(&self.tmp, &self.out).map_err(err(&self.out))
+        std::fs::rename(&self.tmp, &self.out).map_err(at(&self.out))
     }
 
     /// Removes it (after a failure); errors are ignored, as the next run removes it anyway.

@@ -105,13 +105,15 @@ pub type Result<T> = std::result::Result<T, Error>;
 
 /// Writes `bytes` to `path` atomically: to `.NAME.tmp` beside it, then renamed over it.
 pub(crate) fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    files::write_atomic(path, bytes).map_err(path_err)
+    Ok(files::write_atomic(path, bytes)?)
 }
 
-pub(crate) fn path_err(e: files::PathError) -> Error {
-    Error::Io {
-        path: e.path,
-        source: e.source,
+impl From<files::PathError> for Error {
+    fn from(e: files::PathError) -> Error {
+        Error::Io {
+            path: e.path,
+            source: e.source,
+        }
     }
 }
 

@@ -22,7 +22,7 @@ pub use crate::sim_dir::{
     is_done, read_meta, read_poses, Files, Geometry, PosesFile, SimMeta, SimTiming,
 };
 use crate::sim_dir::{is_empty_dir, write_outputs};
-use crate::{io_err, path_err, Error, Result};
+use crate::{io_err, Error, Result};
 
 /// The colliders of a pouring scene: the moving source, the target, the table.
 pub fn scene_colliders(scene: &Arc<Scene>) -> Vec<Collider> {
@@ -127,10 +127,10 @@ pub fn simulate(
         std::fs::remove_dir(out).map_err(io_err(out))?;
     }
     let started = Instant::now();
-    let staged = Staged::begin(out).map_err(path_err)?;
+    let staged = Staged::begin(out)?;
     match run(cfg, staged.path(), progress, started) {
         Ok(report) => {
-            staged.commit(Existing::ReplaceEmpty).map_err(path_err)?;
+            staged.commit(Existing::ReplaceEmpty)?;
             Ok(report)
         }
         Err(e) => {

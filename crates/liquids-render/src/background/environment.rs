@@ -67,12 +67,16 @@ impl Environment {
     pub fn from_decoded(decoded: Decoded, exposure_ev: Option<f32>) -> Result<Environment> {
         let ev = exposure_ev.unwrap_or(DEFAULT_EXPOSURE_EV);
         check_exposure(ev)?;
-        let display = decoded.display(ev);
-        let mut env = Environment::from_image(display);
-        if let Decoded::Linear(lin) = decoded {
-            env.radiance = Some((Arc::new(lin), ev));
-        }
-        Ok(env)
+        Ok(match decoded {
+            Decoded::Display(img) => Environment::from_image(img),
+            Decoded::Linear(lin) => {
+                let display = hdr::tone_mapped(&lin, ev);
+                Environment {
+                    radiance: Some((Arc::new(lin), ev)),
+                    ..Environment::from_image(display)
+                }
+            }
+        })
     }
 
     /// From an equirectangular image of display values.

@@ -121,26 +121,17 @@ fn explain(e: image::ImageError, format: Option<image::ImageFormat>) -> String {
     msg
 }
 
-impl Decoded {
-    /// The display image at exposure `ev` (stops; used by HDR images only).
-    pub fn display(&self, ev: f32) -> Image {
-        match self {
-            Decoded::Display(img) => img.clone(),
-            Decoded::Linear(img) => Image {
-                width: img.width,
-                height: img.height,
-                pixels: img
-                    .pixels
-                    .iter()
-                    .map(|c| {
-                        Vec3::new(
-                            crate::tone::tone_map(c.x, ev),
-                            crate::tone::tone_map(c.y, ev),
-                            crate::tone::tone_map(c.z, ev),
-                        )
-                    })
-                    .collect(),
-            },
-        }
+/// The display image of linear radiance `lin` at exposure `ev` (stops), by
+/// [`crate::tone::tone_map`] per channel.
+pub fn tone_mapped(lin: &Image, ev: f32) -> Image {
+    let t = |l: f32| crate::tone::tone_map(l, ev);
+    Image {
+        width: lin.width,
+        height: lin.height,
+        pixels: lin
+            .pixels
+            .iter()
+            .map(|c| Vec3::new(t(c.x), t(c.y), t(c.z)))
+            .collect(),
     }
 }

@@ -50,22 +50,30 @@ pub enum Video {
 
 impl Video {
     /// Opens it for `camera` aimed at `focus`; a video file is decoded (its first `frames`
-    /// frames, scaled to [`VIDEO_SIZE`]) by ffmpeg; a real panorama is read with `opts` and
-    /// shown on the plane [`PLANE_BEHIND`] beyond the focus.
+    /// frames, scaled to [`VIDEO_SIZE`]) by ffmpeg; a real panorama is shown on the plane
+    /// [`PLANE_BEHIND`] beyond the focus: the scene's environment `scene_env` (loaded from
+    /// `scene_env.0`) when it is that panorama, else read with `opts`.
     pub fn open(
         src: &Source,
         frames: usize,
         camera: &Camera,
         focus: Vec3,
+        scene_env: (&Source, &Environment),
         opts: &PanoramaOptions,
     ) -> Result<Video> {
         match src {
             Source::Builtin(k) => Ok(Video::Builtin(*k)),
             Source::Photo(p) => {
-                let env = Environment::load(src, opts)?;
+                let loaded;
+                let env = if scene_env.0 == src {
+                    scene_env.1
+                } else {
+                    loaded = Environment::load(src, opts)?;
+                    &loaded
+                };
                 Ok(Video::Photo(Box::new(PhotoBackdrop::new(
                     *p,
-                    &env,
+                    env,
                     camera,
                     focus,
                     PLANE_BEHIND,

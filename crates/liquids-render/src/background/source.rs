@@ -124,21 +124,14 @@ impl FromStr for Builtin {
     type Err = Error;
     fn from_str(s: &str) -> Result<Builtin> {
         let b = match s.parse::<usize>() {
-            Ok(k) => Builtin::Procedural(k),
-            Err(_) => Builtin::Photo(s.parse::<Photo>().map_err(|_| Error::UnknownName {
-                what: "built-in panorama or background",
-                given: s.to_string(),
-                valid: format!("0..{}, {}", BUILTIN - 1, Photo::names()),
-            })?),
+            Ok(k) => Some(Builtin::Procedural(k)).filter(|b| b.is_valid()),
+            Err(_) => s.parse::<Photo>().ok().map(Builtin::Photo),
         };
-        if !b.is_valid() {
-            return Err(Error::UnknownName {
-                what: "built-in panorama or background",
-                given: s.to_string(),
-                valid: format!("0..{}, {}", BUILTIN - 1, Photo::names()),
-            });
-        }
-        Ok(b)
+        b.ok_or_else(|| Error::UnknownName {
+            what: "built-in panorama or background",
+            given: s.to_string(),
+            valid: format!("0..{}, {}", BUILTIN - 1, Photo::names()),
+        })
     }
 }
 
