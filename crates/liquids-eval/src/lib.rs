@@ -27,6 +27,9 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
+    /// A rendering, image or video error.
+    #[error(transparent)]
+    Render(#[from] liquids_render::Error),
     /// A dataset that cannot be read.
     #[error(transparent)]
     Data(#[from] liquids_data::Error),

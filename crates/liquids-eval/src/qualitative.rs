@@ -307,7 +307,7 @@ impl Qualitative {
         self.join_pending()?;
         let out = self.out.join("videos").join(format!("{id}.mp4"));
         let (enc, fps) = (Arc::clone(&self.encoder), self.opts.fps);
-        self.pending = Some(std::thread::spawn(move || enc.encode(&dir, fps, &out)));
+        self.pending = Some(std::thread::spawn(move || Ok(enc.encode(&dir, fps, &out)?)));
         Ok(())
     }
 

@@ -2,15 +2,12 @@
 //! truth masks overlaid on the input, side-by-side panels, and videos of frame folders (H.264
 //! MP4 through the `ffmpeg` program when it exists, else the PNG frames kept in a folder).
 
-use std::ffi::{OsStr, OsString};
-use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-use std::sync::OnceLock;
+use std::path::Path;
 
 use image::{Rgb, RgbImage};
 
 use crate::raster::Colour;
-use crate::{Error, Result};
+use crate::Result;
 
 /// Viridis (matplotlib's, CC0) at 17 of its 256 entries: (entry, colour); linear in between.
 const VIRIDIS: [(u8, Colour); 17] = [
@@ -145,162 +142,11 @@ pub fn save_png(img: &RgbImage, path: &Path) -> Result<()> {
     crate::write_png_with(path, |w| img.write_to(w, image::ImageFormat::Png))
 }
 
-/// What [`encode_video`] made.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum VideoOutput {
-    /// An H.264 MP4 (yuv420p, padded to even size).
-    Mp4(PathBuf),
-    /// A folder of the PNG frames (no `ffmpeg`).
-    Frames(PathBuf),
-}
-
-impl VideoOutput {
-    /// The file or folder.
-    pub fn path(&self) -> &Path {
-        match self {
-            VideoOutput::Mp4(p) | VideoOutput::Frames(p) => p,
-        }
-    }
-}
-
-/// Encodes frame folders with an `ffmpeg` program (by default `ffmpeg` on the `PATH`).
-#[derive(Debug)]
-pub struct VideoEncoder {
-    program: OsString,
-    available: OnceLock<bool>,
-}
-
-impl Default for VideoEncoder {
-    fn default() -> Self {
-        VideoEncoder::new("ffmpeg")
-    }
-}
-
-impl VideoEncoder {
-    /// An encoder running `program` (a name on the `PATH` or a path).
-    pub fn new(program: impl AsRef<OsStr>) -> VideoEncoder {
-        VideoEncoder {
-            program: program.as_ref().to_os_string(),
-            available: OnceLock::new(),
-        }
-    }
-
-    /// Whether `program -version` runs and succeeds (checked once).
-    pub fn available(&self) -> bool {
-        *self.available.get_or_init(|| {
-            Command::new(&self.program)
-                .arg("-version")
-                .stdin(Stdio::null())
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .status()
-                .is_ok_and(|s| s.success())
-        })
-    }
-
-    /// Encodes the frames `NNNNNN.png` of `frames_dir` (consecutive numbers from any start)
-    /// at `fps` into the MP4 `out`, written under a temporary name and renamed, then removes
-    /// `frames_dir`. Without the program, renames `frames_dir` to `out` less its extension
-    /// instead. Either way, the other form left by an earlier run is removed.
-    pub fn encode(&self, frames_dir: &Path, fps: u32, out: &Path) -> Result<VideoOutput> {
-        let io = |p: &Path| {
-            let p = p.to_path_buf();
-            move |source| Error::Io { path: p, source }
-        };
-        let first = frame_numbers(frames_dir)?;
-        let folder = out.with_extension("");
-        if !self.available() {
-            if out.exists() {
-                std::fs::remove_file(out).map_err(io(out))?;
-            }
-            if folder != frames_dir {
-                if folder.exists() {
-                    std::fs::remove_dir_all(&folder).map_err(io(&folder))?;
-                }
-                std::fs::rename(frames_dir, &folder).map_err(io(&folder))?;
-            }
-            return Ok(VideoOutput::Frames(folder));
-        }
-        let name = out
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "video.mp4".into());
-        let tmp = out.with_file_name(format!(".{name}.partial"));
-        let result = Command::new(&self.program)
-            .args(["-hide_banner", "-loglevel", "error", "-nostdin", "-y"])
-            .args(["-framerate", &fps.to_string()])
-            .args(["-start_number", &first.to_string()])
-            .arg("-i")
-            .arg(frames_dir.join("%06d.png"))
-            .args(["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2"])
-            .args(["-c:v", "libx264", "-pix_fmt", "yuv420p", "-crf", "18"])
-            // One encoder thread and no version strings: the same bytes on every machine
-            // with the same ffmpeg.
-            .args(["-threads", "1", "-map_metadata", "-1"])
-            .args(["-fflags", "+bitexact", "-flags:v", "+bitexact"])
-            .args(["-movflags", "+faststart", "-f", "mp4"])
-            .arg(&tmp)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .output();
-        let failed = |what: String| {
-            let _ = std::fs::remove_file(&tmp);
-            Error::File {
-                path: out.to_path_buf(),
-                what,
-            }
-        };
-        let prog = self.program.to_string_lossy();
-        match result {
-            Err(e) => return Err(failed(format!("running {prog}: {e}"))),
-            Ok(o) if !o.status.success() => {
-                let err = String::from_utf8_lossy(&o.stderr);
-                let tail: String = err.lines().rev().take(5).collect::<Vec<_>>().join(" | ");
-                return Err(failed(format!("{prog} failed ({}): {tail}", o.status)));
-            }
-            Ok(_) => {}
-        }
-        std::fs::rename(&tmp, out).map_err(io(out))?;
-        std::fs::remove_dir_all(frames_dir).map_err(io(frames_dir))?;
-        if folder.is_dir() && folder != frames_dir {
-            std::fs::remove_dir_all(&folder).map_err(io(&folder))?;
-        }
-        Ok(VideoOutput::Mp4(out.to_path_buf()))
-    }
-}
-
-/// The first number of the consecutive frames `NNNNNN.png` in `dir`.
-fn frame_numbers(dir: &Path) -> Result<usize> {
-    let mut n: Vec<usize> = std::fs::read_dir(dir)
-        .map_err(|source| Error::Io {
-            path: dir.to_path_buf(),
-            source,
-        })?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "png"))
-        .filter_map(|p| {
-            let s = p.file_stem()?.to_str()?.to_string();
-            (s.len() == 6).then(|| s.parse().ok()).flatten()
-        })
-        .collect();
-    n.sort_unstable();
-    match (n.first(), n.last()) {
-        (Some(&a), Some(&b)) if b - a + 1 == n.len() => Ok(a),
-        (Some(_), _) => Err(Error::File {
-            path: dir.to_path_buf(),
-            what: "frame numbers NNNNNN.png are not consecutive".into(),
-        }),
-        _ => Err(Error::File {
-            path: dir.to_path_buf(),
-            what: "no frames NNNNNN.png".into(),
-        }),
-    }
-}
+pub use liquids_render::video::{VideoEncoder, VideoOutput};
 
 /// [`VideoEncoder::encode`] with `ffmpeg` from the `PATH`.
 pub fn encode_video(frames_dir: &Path, fps: u32, out: &Path) -> Result<VideoOutput> {
-    VideoEncoder::default().encode(frames_dir, fps, out)
+    Ok(VideoEncoder::default().encode(frames_dir, fps, out)?)
 }
 
 #[cfg(test)]
@@ -370,70 +216,5 @@ mod tests {
             resize_mask(&[true, false], (2, 1), (4, 2)),
             [true, true, false, false, true, true, false, false]
         );
-    }
-
-    fn frames(dir: &Path, n: usize, first: usize) {
-        std::fs::create_dir_all(dir).unwrap();
-        for k in first..first + n {
-            let img = RgbImage::from_fn(33, 17, |x, y| {
-                Rgb([(x * 7) as u8, (y * 9) as u8, k as u8 * 20])
-            });
-            save_png(&img, &dir.join(format!("{k:06}.png"))).unwrap();
-        }
-    }
-
-    #[test]
-    fn without_ffmpeg_the_frames_are_kept_as_a_folder() {
-        let dir = tempfile::tempdir().unwrap();
-        let tmp = dir.path().join(".s1.frames");
-        frames(&tmp, 3, 5);
-        let out = dir.path().join("s1.mp4");
-        let enc = VideoEncoder::new(dir.path().join("no-such-ffmpeg"));
-        assert!(!enc.available());
-        let v = enc.encode(&tmp, 30, &out).unwrap();
-        assert_eq!(v, VideoOutput::Frames(dir.path().join("s1")));
-        assert!(dir.path().join("s1/000007.png").exists() && !tmp.exists() && !out.exists());
-        // Gaps and empty folders are named.
-        let gap = dir.path().join("gap");
-        frames(&gap, 1, 0);
-        frames(&gap, 1, 2);
-        assert!(enc
-            .encode(&gap, 30, &out)
-            .unwrap_err()
-            .to_string()
-            .contains("consecutive"));
-        let empty = dir.path().join("empty");
-        std::fs::create_dir_all(&empty).unwrap();
-        assert!(enc
-            .encode(&empty, 30, &out)
-            .unwrap_err()
-            .to_string()
-            .contains("no frames"));
-    }
-
-    #[test]
-    fn with_ffmpeg_an_mp4_replaces_the_frames() {
-        let enc = VideoEncoder::default();
-        if !enc.available() {
-            eprintln!("ffmpeg not found: skipping the MP4 check");
-            return;
-        }
-        let dir = tempfile::tempdir().unwrap();
-        // A fallback folder from an earlier run is replaced.
-        std::fs::create_dir_all(dir.path().join("s1")).unwrap();
-        let tmp = dir.path().join(".s1.frames");
-        frames(&tmp, 4, 20);
-        let out = dir.path().join("s1.mp4");
-        let v = enc.encode(&tmp, 30, &out).unwrap();
-        assert_eq!(v, VideoOutput::Mp4(out.clone()));
-        let bytes = std::fs::read(&out).unwrap();
-        assert!(bytes.len() > 100 && &bytes[4..8] == b"ftyp");
-        assert!(!tmp.exists() && !dir.path().join("s1").exists());
-        assert!(!dir.path().join(".s1.mp4.partial").exists());
-        // The same frames give the same bytes.
-        frames(&tmp, 4, 20);
-        let again = dir.path().join("again.mp4");
-        enc.encode(&tmp, 30, &again).unwrap();
-        assert_eq!(std::fs::read(&again).unwrap(), bytes);
     }
 }

@@ -24,7 +24,8 @@ use serde::{Deserialize, Serialize};
 use crate::calibrate::Calibration;
 use crate::homography::Homography;
 use crate::mask::{open, remove_small_blobs, Histogram, Otsu};
-use crate::media::{decode_video, is_image, list_frames, read_gray, video_fps, Gray};
+use crate::media::{read_gray, Gray};
+use liquids_render::video::{is_image, list_frames, video_fps, Decoder, PixelFormat};
 use crate::{io_err, Error, Result};
 
 /// How hot pixels are told apart.
@@ -207,7 +208,12 @@ fn open_frames(src: &Path, decode_into: &Path, gray16: bool, fps: Option<f64>) -
             what: "one image is not a recording: give a folder of frames or a video".into(),
         });
     }
-    let files = decode_video(src, decode_into, gray16)?;
+    let format = if gray16 {
+        PixelFormat::Gray16
+    } else {
+        PixelFormat::Rgb8
+    };
+    let files = Decoder::new(src).format(format).to_folder(decode_into)?;
     Ok(Frames {
         fps: fps.or_else(|| video_fps(src)),
         files,

@@ -43,6 +43,9 @@ pub enum Error {
         /// What is wrong.
         what: String,
     },
+    /// A rendering, image or video error.
+    #[error(transparent)]
+    Render(#[from] liquids_render::Error),
     /// A calibration that cannot be made or is not good enough.
     #[error("calibration: {0}")]
     Calibration(String),

@@ -1,10 +1,9 @@
-//! Recordings on disk: a folder of frames (PNG or JPEG, in name order) or a video file
-//! (decoded by the `ffmpeg` program), and grey images of any bit depth as `f32`.
+//! Grey images of any bit depth as `f32` (folders of frames and videos are
+//! [`liquids_render::video`]'s).
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
-use crate::{io_err, Error, Result};
+use crate::{Error, Result};
 
 /// A grey image, row-major from the top-left, in the file's own units (0..255 for 8-bit,
 /// 0..65535 for 16-bit files; the luma of colour files).
@@ -76,69 +75,4 @@ pub fn read_gray(path: &Path) -> Result<Gray> {
         data,
         full_scale,
     })
-}
-
-/// Whether `p` names an image file we read.
-pub fn is_image(p: &Path) -> bool {
-    p.extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
-}
-
-/// The frames of a folder, in name order.
-pub fn list_frames(dir: &Path) -> Result<Vec<PathBuf>> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(io_err(dir))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| is_image(p))
-        .collect();
-    v.sort();
-    if v.is_empty() {
-        return Err(bad(dir, "no .png or .jpg frames"));
-    }
-    Ok(v)
-}
-
-/// The frame rate ffprobe reports for a video; `None` when ffprobe is missing or silent.
-pub fn video_fps(path: &Path) -> Option<f64> {
-    let o = Command::new("ffprobe")
-        .args(["-v", "error", "-select_streams", "v:0", "-show_entries"])
-        .args(["stream=avg_frame_rate", "-of", "default=nw=1:nk=1"])
-        .arg(path)
-        .output()
-        .ok()?;
-    let s = String::from_utf8_lossy(&o.stdout);
-    let s = s.trim();
-    let (a, b) = s.split_once('/').unwrap_or((s, "1"));
-    let (a, b): (f64, f64) = (a.parse().ok()?, b.parse().ok()?);
-    (a > 0.0 && b > 0.0).then_some(a / b)
-}
-
-/// Decodes the video `path` into `dir/%06d.png` (numbered from 0), 8-bit RGB or, with
-/// `gray16`, 16-bit grey.
-pub fn decode_video(path: &Path, dir: &Path, gray16: bool) -> Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
-    let o = Command::new("ffmpeg")
-        .args(["-v", "error", "-nostdin", "-y", "-i"])
-        .arg(path)
-        .args(["-start_number", "0", "-compression_level", "1", "-pix_fmt"])
-        .arg(if gray16 { "gray16be" } else { "rgb24" })
-        .arg(dir.join("%06d.png"))
-        .output()
-        .map_err(|e| {
-            bad(
-                path,
-                format!("decoding a video needs the ffmpeg program ({e}); pass a folder of frames instead"),
-            )
-        })?;
-    if !o.status.success() {
-        return Err(bad(
-            path,
-            format!(
-                "ffmpeg could not decode it: {}",
-                String::from_utf8_lossy(&o.stderr).trim()
-            ),
-        ));
-    }
-    list_frames(dir).map_err(|_| bad(path, "the video has no frames"))
 }

@@ -21,6 +21,7 @@ pub mod texture;
 pub mod thermal;
 pub mod tone;
 pub mod trace;
+pub mod video;
 
 pub use background::{Builtin, Environment, Image, Photo, Source, Video};
 pub use bvh::Bvh;

@@ -743,7 +743,7 @@ pub fn render_sequence(
     }
     timing.frames = end - first;
     timing.liquid_triangles = triangles as f64 / timing.frames as f64;
-    let preview_missing = make_preview(&tmp, first, poses.fps).err();
+    let preview_missing = make_preview(&tmp, poses.fps).err();
     timing.total_s = start.elapsed().as_secs_f64();
     let timing_path = tmp.join("timing.json");
     let timing_json = serde_json::to_string_pretty(&timing).map_err(|source| Error::Json {
@@ -909,40 +909,12 @@ pub fn write_frame(
 }
 
 /// Encodes `dir/rgb/*.png` as `dir/preview.mp4` with ffmpeg; the reason when it cannot.
-fn make_preview(dir: &Path, first: usize, fps: f64) -> std::result::Result<(), String> {
-    let out = dir.join("preview.mp4");
-    let try_codec = |codec: &[&str]| {
-        std::process::Command::new("ffmpeg")
-            .args([
-                "-v",
-                "error",
-                "-nostdin",
-                "-y",
-                "-framerate",
-                &fps.to_string(),
-            ])
-            .args(["-start_number", &first.to_string(), "-i"])
-            .arg(dir.join("rgb").join("%06d.png"))
-            .args(codec)
-            .args([
-                "-pix_fmt",
-                "yuv420p",
-                "-vf",
-                "pad=ceil(iw/2)*2:ceil(ih/2)*2",
-            ])
-            .arg(&out)
-            .output()
-    };
-    match try_codec(&["-c:v", "libx264", "-crf", "18"]) {
-        Err(e) => Err(format!("ffmpeg not available ({e})")),
-        Ok(o) if o.status.success() => Ok(()),
-        Ok(_) => match try_codec(&["-c:v", "mpeg4", "-q:v", "3"]) {
-            Ok(o) if o.status.success() => Ok(()),
-            Ok(o) => Err(format!(
-                "ffmpeg failed: {}",
-                String::from_utf8_lossy(&o.stderr).trim()
-            )),
-            Err(e) => Err(format!("ffmpeg not available ({e})")),
-        },
+fn make_preview(dir: &Path, fps: f64) -> std::result::Result<(), String> {
+    let encoder = crate::video::VideoEncoder::default();
+    if !encoder.available() {
+        return Err("ffmpeg not available".into());
     }
+    encoder
+        .write_mp4(&dir.join("rgb"), fps, &dir.join("preview.mp4"))
+        .map_err(|e| e.to_string())
 }

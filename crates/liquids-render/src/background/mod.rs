@@ -19,7 +19,6 @@ pub mod procedural;
 pub mod source;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use glam::Vec3;
 
@@ -30,7 +29,7 @@ pub use self::photo::Photo;
 pub use self::procedural::{builtin_panorama, builtin_video_frame, BUILTIN, VIDEO_SIZE};
 pub use self::source::{Builtin, Source};
 use crate::camera::Camera;
-use crate::{Error, Result};
+use crate::Result;
 
 /// Distance of the background plane behind the focus, along the camera axis (m).
 pub const PLANE_BEHIND: f32 = 0.35;
@@ -80,25 +79,7 @@ impl Video {
                 ))))
             }
             Source::Path(p) if p.is_dir() => {
-                let mut files: Vec<PathBuf> = std::fs::read_dir(p)
-                    .map_err(|source| Error::Io {
-                        path: p.clone(),
-                        source,
-                    })?
-                    .filter_map(|e| e.ok().map(|e| e.path()))
-                    .filter(|f| {
-                        f.extension().and_then(|e| e.to_str()).is_some_and(|e| {
-                            matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg")
-                        })
-                    })
-                    .collect();
-                files.sort();
-                if files.is_empty() {
-                    return Err(Error::Image {
-                        path: p.clone(),
-                        what: "no .png or .jpg frames in this folder".into(),
-                    });
-                }
+                let files = crate::video::list_frames(p)?;
                 // Decode the first now so a bad folder fails before any rendering.
                 Image::open(&files[0])?;
                 Ok(Video::Folder(files))
@@ -127,31 +108,19 @@ impl Video {
     }
 }
 
+/// The first `frames` frames of the video `path`, scaled to [`VIDEO_SIZE`].
 fn decode_with_ffmpeg(path: &Path, frames: usize) -> Result<Vec<Image>> {
     let (w, h) = VIDEO_SIZE;
-    let bad = |what: String| Error::Image {
-        path: path.to_path_buf(),
-        what,
-    };
-    let out = Command::new("ffmpeg")
-        .args(["-v", "error", "-nostdin", "-i"])
-        .arg(path)
-        .args(["-frames:v", &frames.max(1).to_string()])
-        .args(["-vf", &format!("scale={w}:{h}"), "-f", "rawvideo", "-pix_fmt", "rgb24", "-"])
-        .output()
-        .map_err(|e| bad(format!("cannot run ffmpeg to decode this video ({e}); install ffmpeg or pass a folder of images")))?;
-    let n = (w * h * 3) as usize;
-    if !out.status.success() || out.stdout.len() < n {
-        let msg = String::from_utf8_lossy(&out.stderr);
-        return Err(bad(format!("ffmpeg could not decode it: {}", msg.trim())));
-    }
-    Ok(out
-        .stdout
-        .chunks_exact(n)
-        .map(|c| Image {
+    let decoded = crate::video::Decoder::new(path)
+        .frames(frames)
+        .size(w, h)
+        .to_memory()?;
+    Ok(decoded
+        .into_iter()
+        .map(|f| Image {
             width: w,
             height: h,
-            pixels: c
+            pixels: f
                 .chunks_exact(3)
                 .map(|p| Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32) / 255.0)
                 .collect(),

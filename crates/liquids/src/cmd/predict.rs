@@ -42,14 +42,14 @@ pub struct Args {
 }
 
 fn frames_of(input: &Path, work: &Path) -> Result<Vec<PathBuf>> {
-    use liquids_real::media::{decode_video, is_image, list_frames};
+    use liquids_render::video::{is_image, list_frames, Decoder};
     if input.is_dir() {
         return Ok(list_frames(input)?);
     }
     if is_image(input) {
         return Ok(vec![input.to_path_buf()]);
     }
-    Ok(decode_video(input, work, false)?)
+    Ok(Decoder::new(input).to_folder(work)?)
 }
 
 pub fn run(a: Args, _quiet: bool) -> Result<()> {
