@@ -25,8 +25,8 @@ use crate::calibrate::Calibration;
 use crate::homography::Homography;
 use crate::mask::{open, remove_small_blobs, Histogram, Otsu};
 use crate::media::{read_gray, Gray};
-use liquids_render::video::{is_image, list_frames, video_fps, Decoder, PixelFormat};
 use crate::{io_err, Error, Result};
+use liquids_render::video::{is_image, list_frames, video_fps, Decoder, PixelFormat};
 
 /// How hot pixels are told apart.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

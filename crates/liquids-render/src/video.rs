@@ -167,7 +167,13 @@ impl Decoder {
             return Err(bad(&self.path, "decoding into memory needs a frame size"));
         };
         let mut c = self.command();
-        c.args(["-f", "rawvideo", "-pix_fmt", self.format.ffmpeg_name(cfg!(target_endian = "big")), "-"]);
+        c.args([
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            self.format.ffmpeg_name(cfg!(target_endian = "big")),
+            "-",
+        ]);
         let bytes = self.run(c)?;
         let (values, width) = match self.format {
             PixelFormat::Rgb8 => ((w * h * 3) as usize, 1),
@@ -292,9 +298,9 @@ impl VideoEncoder {
         let prog = self.program.to_string_lossy();
         let mut result = run(&["-c:v", "libx264", "-crf", "18"]);
         if result.as_ref().is_ok_and(|o| !o.status.success())
-            && result.as_ref().is_ok_and(|o| {
-                String::from_utf8_lossy(&o.stderr).contains("libx264")
-            })
+            && result
+                .as_ref()
+                .is_ok_and(|o| String::from_utf8_lossy(&o.stderr).contains("libx264"))
         {
             result = run(&["-c:v", "mpeg4", "-q:v", "3"]);
         }
@@ -436,8 +442,16 @@ mod tests {
         let bytes = std::fs::read(&out).unwrap();
         assert!(bytes.len() > 100 && &bytes[4..8] == b"ftyp");
         assert!(!tmp.exists() && !dir.path().join("s1").exists());
-        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().flatten().map(|e| e.file_name()).collect();
-        assert_eq!(left, [std::ffi::OsString::from("s1.mp4")], "no temporary file is left");
+        let left: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name())
+            .collect();
+        assert_eq!(
+            left,
+            [std::ffi::OsString::from("s1.mp4")],
+            "no temporary file is left"
+        );
     }
 
     #[test]
@@ -457,7 +471,9 @@ mod tests {
         let fps = video_fps(&a).expect("ffprobe reports a frame rate");
         assert!((fps - 30.0).abs() < 1e-6, "{fps}");
         // Into a folder: every frame, at the padded (even) size.
-        let back = Decoder::new(&a).to_folder(&dir.path().join("back")).unwrap();
+        let back = Decoder::new(&a)
+            .to_folder(&dir.path().join("back"))
+            .unwrap();
         assert_eq!(back.len(), 6);
         let first = image::open(&back[0]).unwrap().to_rgb8();
         assert_eq!(first.dimensions(), (34, 20));
