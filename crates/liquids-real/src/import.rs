@@ -368,21 +368,10 @@ pub fn import(
     r
 }
 
-fn import_into(
-    rgb: &Path,
-    thermal: &Path,
-    calib_path: &Path,
-    root: &Path,
-    staged: Staged,
-    cfg: &ImportConfig,
-    progress: &mut dyn FnMut(usize, usize),
-) -> Result<ImportReport> {
-    let start = Instant::now();
-    let tmp = staged.path().to_path_buf();
-    let tmp = tmp.as_path();
-    let calib = Calibration::read(calib_path)?;
-    // The dataset: a real one or none yet.
-    let mut ds = match std::fs::metadata(root.join("dataset.json")) {
+/// The real dataset at `root` (a new one if there is none yet), refusing a recording already
+/// in it unless it is to be replaced.
+fn open_dataset(root: &Path, cfg: &ImportConfig) -> Result<RealDatasetJson> {
+    let ds = match std::fs::metadata(root.join("dataset.json")) {
         Ok(_) => read_real(root)
             .map_err(|e| Error::File {
                 path: root.join("dataset.json"),
@@ -391,24 +380,33 @@ fn import_into(
             .unwrap_or_default(),
         Err(_) => RealDatasetJson::new(),
     };
-    let seq_dir = root.join("sequences").join(&cfg.id);
-    let listed = ds.recordings.iter().any(|r| r.id == cfg.id);
-    if listed && !cfg.replace {
+    if ds.recordings.iter().any(|r| r.id == cfg.id) && !cfg.replace {
         return Err(Error::File {
-            path: seq_dir,
+            path: root.join("sequences").join(&cfg.id),
             what: "this recording is already imported (pass --replace to import it again)".into(),
         });
     }
-    for d in ["rgb", "labels"] {
-        let p = tmp.join(d);
-        std::fs::create_dir_all(&p).map_err(io_err(&p))?;
-    }
-    // Both recordings decode at once (ffmpeg for videos).
-    let (rf, tf) = rayon::join(
-        || open_frames(rgb, &tmp.join(".rgb"), false, cfg.rgb_fps),
-        || open_frames(thermal, &tmp.join(".thermal"), true, cfg.thermal_fps),
-    );
-    let (rf, tf) = (rf?, tf?);
+    Ok(ds)
+}
+
+/// Two recordings' frames paired: the frame rates and, for each RGB frame kept, its thermal
+/// frame.
+struct Pairing {
+    /// Frame rates (RGB, thermal; frames/s).
+    fps: [f64; 2],
+    /// `(RGB frame, thermal frame)` indices, in RGB order.
+    keep: Vec<(usize, usize)>,
+}
+
+/// Pairs the frames of `rf` (from `rgb`) and `tf` (from `thermal`) by timestamps, or by frame
+/// rate and offset; refuses rates or lengths that differ unless told to resample or trim.
+fn pair_recordings(
+    rgb: &Path,
+    thermal: &Path,
+    rf: &Frames,
+    tf: &Frames,
+    cfg: &ImportConfig,
+) -> Result<Pairing> {
     // Folders run at 30 frames/s, thermal ones at the RGB rate, unless told otherwise.
     let rgb_fps = rf.fps.unwrap_or(30.0);
     let fps = [rgb_fps, tf.fps.unwrap_or(rgb_fps)];
@@ -452,58 +450,233 @@ fn import_into(
         .collect();
     let expected_th = ((rf.files.len() as f64) / fps[0] * fps[1]).round() as usize;
     let same_length = times.is_some() || tf.files.len() == expected_th;
-    if keep.len() != rf.files.len() || (!cfg.trim && !same_length) {
-        if !cfg.trim || keep.is_empty() {
+    if (keep.len() != rf.files.len() || (!cfg.trim && !same_length))
+        && (!cfg.trim || keep.is_empty())
+    {
+        return Err(Error::File {
+            path: thermal.to_path_buf(),
+            what: format!(
+                "{} thermal frames for {} RGB frames of {} (offset {}): the recordings differ \
+                 in length{}",
+                tf.files.len(),
+                rf.files.len(),
+                rgb.display(),
+                cfg.offset,
+                if keep.is_empty() {
+                    ", and no frame overlaps"
+                } else {
+                    "; pass --trim to import only the overlap"
+                }
+            ),
+        });
+    }
+    Ok(Pairing { fps, keep })
+}
+
+/// Checks the first paired frames' sizes against the calibration; the first thermal frame.
+fn check_sizes(
+    calib: &Calibration,
+    calib_path: &Path,
+    rgb_file: &Path,
+    thermal_file: &Path,
+) -> Result<Gray> {
+    let first_rgb = image::image_dimensions(rgb_file).map_err(|e| Error::File {
+        path: rgb_file.to_path_buf(),
+        what: e.to_string(),
+    })?;
+    let first_th = read_gray(thermal_file)?;
+    let mismatch = |path: &Path, got: [usize; 2], want: [usize; 2], kind: &str| Error::File {
+        path: path.to_path_buf(),
+        what: format!(
+            "{}x{} frames, but the calibration {} is for {}x{} {kind} images",
+            got[0],
+            got[1],
+            calib_path.display(),
+            want[0],
+            want[1]
+        ),
+    };
+    let rgb_size = [first_rgb.0 as usize, first_rgb.1 as usize];
+    if rgb_size != calib.rgb_size {
+        return Err(mismatch(rgb_file, rgb_size, calib.rgb_size, "RGB"));
+    }
+    let th_size = [first_th.width, first_th.height];
+    if th_size != calib.thermal_size {
+        return Err(mismatch(
+            thermal_file,
+            th_size,
+            calib.thermal_size,
+            "thermal",
+        ));
+    }
+    Ok(first_th)
+}
+
+/// The thermal frames of a recording, read as grey, warped into the RGB camera.
+struct ThermalFrames<'a> {
+    files: &'a [PathBuf],
+    /// The first frame's size; every frame must have it.
+    size: (usize, usize),
+    /// Where each RGB pixel looks in the thermal image.
+    map: Vec<Option<[f64; 2]>>,
+}
+
+impl ThermalFrames<'_> {
+    /// Thermal frame `j` in the RGB camera (the thermal file's units; NaN where an RGB pixel
+    /// sees outside the thermal image).
+    fn warped(&self, j: usize) -> Result<Vec<f32>> {
+        let g = read_gray(&self.files[j])?;
+        if (g.width, g.height) != self.size {
             return Err(Error::File {
-                path: thermal.to_path_buf(),
+                path: self.files[j].clone(),
                 what: format!(
-                    "{} thermal frames for {} RGB frames of {} (offset {}): the recordings differ \
-                     in length{}",
-                    tf.files.len(),
-                    rf.files.len(),
-                    rgb.display(),
-                    cfg.offset,
-                    if keep.is_empty() {
-                        ", and no frame overlaps"
-                    } else {
-                        "; pass --trim to import only the overlap"
-                    }
+                    "{}x{}, the recording's first frame is {}x{}",
+                    g.width, g.height, self.size.0, self.size.1
                 ),
             });
         }
+        Ok(warp(&g, &self.map))
     }
-    // Sizes against the calibration.
-    let first_rgb = image::image_dimensions(&rf.files[keep[0].0]).map_err(|e| Error::File {
-        path: rf.files[keep[0].0].clone(),
-        what: e.to_string(),
+}
+
+/// The hot-liquid threshold: the configured one, or Otsu's over every paired frame (refused
+/// when its two classes are too close to be hot liquid and its surroundings).
+fn choose_threshold(
+    cfg: &ImportConfig,
+    thermal: &Path,
+    frames: &ThermalFrames,
+    keep: &[(usize, usize)],
+    full_scale: f32,
+) -> Result<(f64, Option<OtsuReport>)> {
+    if let Threshold::Value(v) = cfg.threshold {
+        return Ok((v, None));
+    }
+    let bins = full_scale as usize + 1;
+    let hists: Vec<Result<Histogram>> = keep
+        .par_iter()
+        .map(|&(_, j)| {
+            let mut hi = Histogram::new(0.0, bins as f64, bins);
+            hi.add(&frames.warped(j)?);
+            Ok(hi)
+        })
+        .collect();
+    let mut hist = Histogram::new(0.0, bins as f64, bins);
+    for x in hists {
+        hist.merge(&x?);
+    }
+    let o = hist.otsu().ok_or_else(|| Error::File {
+        path: thermal.to_path_buf(),
+        what: "the thermal frames are all one value: no hot liquid to find".into(),
     })?;
-    let first_th = read_gray(&tf.files[keep[0].1])?;
-    if [first_rgb.0 as usize, first_rgb.1 as usize] != calib.rgb_size {
+    let need = cfg
+        .min_contrast
+        .unwrap_or(if full_scale > 255.0 { 300.0 } else { 20.0 });
+    if o.hot_mean - o.cold_mean < need {
         return Err(Error::File {
-            path: rf.files[keep[0].0].clone(),
+            path: thermal.to_path_buf(),
             what: format!(
-                "{}x{} frames, but the calibration {} is for {}x{} RGB images",
-                first_rgb.0,
-                first_rgb.1,
-                calib_path.display(),
-                calib.rgb_size[0],
-                calib.rgb_size[1]
+                "no hot liquid found: Otsu's two classes differ by {:.1} (means {:.1} and {:.1}), \
+                 less than {need}; heat the water, or give --threshold",
+                o.hot_mean - o.cold_mean,
+                o.cold_mean,
+                o.hot_mean
             ),
         });
     }
-    if [first_th.width, first_th.height] != calib.thermal_size {
-        return Err(Error::File {
-            path: tf.files[keep[0].1].clone(),
-            what: format!(
-                "{}x{} frames, but the calibration {} is for {}x{} thermal images",
-                first_th.width,
-                first_th.height,
-                calib_path.display(),
-                calib.thermal_size[0],
-                calib.thermal_size[1]
-            ),
-        });
+    Ok((o.threshold, Some(OtsuReport::from(o))))
+}
+
+/// Writes frame `k` of the sequence `seq`: labels from thermal frame `j` (hot is seen
+/// liquid), and the colour of RGB frame `i` (moved from scratch, copied, or re-encoded as
+/// 8-bit RGB). The number of liquid pixels.
+#[allow(clippy::too_many_arguments)]
+fn write_frame(
+    seq: &SequenceDir,
+    k: usize,
+    (i, j): (usize, usize),
+    rf: &Frames,
+    frames: &ThermalFrames,
+    threshold: f64,
+    cfg: &ImportConfig,
+    (w, h): (usize, usize),
+) -> Result<u64> {
+    let v = frames.warped(j)?;
+    let hot: Vec<bool> = v.iter().map(|&x| x as f64 >= threshold).collect();
+    let m = remove_small_blobs(&open(&hot, w, h, cfg.open_px), w, h, cfg.min_blob_px);
+    // Hot is liquid, and seen (a real camera sees no hidden liquid); the containers
+    // are not labelled in real recordings.
+    let liquid = Label {
+        cup: false,
+        bowl: false,
+        liquid: true,
+        visible: Visible::Liquid,
     }
+    .encode();
+    let mut px = vec![0u8; 4 * w * h];
+    let mut n = 0;
+    for (p, &l) in px.chunks_exact_mut(4).zip(&m) {
+        if l {
+            p.copy_from_slice(&liquid);
+            n += 1;
+        }
+    }
+    save_png(&seq.labels(k), w, h, &px, ExtendedColorType::Rgba8)?;
+    let dst = seq.rgb(k);
+    let src = &rf.files[i];
+    if rf.scratch {
+        std::fs::rename(src, &dst).map_err(io_err(&dst))?;
+    } else if is_rgb8_png(src) {
+        std::fs::copy(src, &dst).map_err(io_err(&dst))?;
+    } else {
+        let img = image::open(src)
+            .map_err(|e| Error::File {
+                path: src.clone(),
+                what: e.to_string(),
+            })?
+            .to_rgb8();
+        if img.dimensions() != (w as u32, h as u32) {
+            return Err(Error::File {
+                path: src.clone(),
+                what: format!("{:?}, the recording is {w}x{h}", img.dimensions()),
+            });
+        }
+        save_png(&dst, w, h, img.as_raw(), ExtendedColorType::Rgb8)?;
+    }
+    Ok(n)
+}
+
+/// [`import`] into the staged directory: open the dataset and both recordings, pair them,
+/// check sizes, choose the threshold, write the frames and `meta.json`, commit, list it.
+fn import_into(
+    rgb: &Path,
+    thermal: &Path,
+    calib_path: &Path,
+    root: &Path,
+    staged: Staged,
+    cfg: &ImportConfig,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<ImportReport> {
+    let start = Instant::now();
+    let tmp = staged.path().to_path_buf();
+    let calib = Calibration::read(calib_path)?;
+    let mut ds = open_dataset(root, cfg)?;
+    for d in ["rgb", "labels"] {
+        let p = tmp.join(d);
+        std::fs::create_dir_all(&p).map_err(io_err(&p))?;
+    }
+    // Both recordings decode at once (ffmpeg for videos).
+    let (rf, tf) = rayon::join(
+        || open_frames(rgb, &tmp.join(".rgb"), false, cfg.rgb_fps),
+        || open_frames(thermal, &tmp.join(".thermal"), true, cfg.thermal_fps),
+    );
+    let (rf, tf) = (rf?, tf?);
+    let Pairing { fps, keep } = pair_recordings(rgb, thermal, &rf, &tf, cfg)?;
+    let first_th = check_sizes(
+        &calib,
+        calib_path,
+        &rf.files[keep[0].0],
+        &tf.files[keep[0].1],
+    )?;
     let (w, h) = (calib.rgb_size[0], calib.rgb_size[1]);
     let map = warp_map(&calib.thermal_to_rgb, calib.rgb_size)?;
     let coverage = map
@@ -511,112 +684,19 @@ fn import_into(
         .filter(|q| q.is_some_and(|q| first_th.bilinear(q[0], q[1]).is_some()))
         .count() as f64
         / map.len() as f64;
-    let full = first_th.full_scale;
-    let read_thermal = |j: usize| -> Result<Gray> {
-        let g = read_gray(&tf.files[j])?;
-        if (g.width, g.height) != (first_th.width, first_th.height) {
-            return Err(Error::File {
-                path: tf.files[j].clone(),
-                what: format!(
-                    "{}x{}, the recording's first frame is {}x{}",
-                    g.width, g.height, first_th.width, first_th.height
-                ),
-            });
-        }
-        Ok(g)
+    let frames = ThermalFrames {
+        files: &tf.files,
+        size: (first_th.width, first_th.height),
+        map,
     };
     let total = keep.len();
-    // Pass 1: the threshold.
-    let (threshold, otsu) = match cfg.threshold {
-        Threshold::Value(v) => (v, None),
-        Threshold::Auto => {
-            let bins = full as usize + 1;
-            let hists: Vec<Result<Histogram>> = keep
-                .par_iter()
-                .map(|&(_, j)| {
-                    let t = read_thermal(j)?;
-                    let mut hi = Histogram::new(0.0, bins as f64, bins);
-                    hi.add(&warp(&t, &map));
-                    Ok(hi)
-                })
-                .collect();
-            let mut hist = Histogram::new(0.0, bins as f64, bins);
-            for x in hists {
-                hist.merge(&x?);
-            }
-            let o = hist.otsu().ok_or_else(|| Error::File {
-                path: thermal.to_path_buf(),
-                what: "the thermal frames are all one value: no hot liquid to find".into(),
-            })?;
-            let need = cfg
-                .min_contrast
-                .unwrap_or(if full > 255.0 { 300.0 } else { 20.0 });
-            if o.hot_mean - o.cold_mean < need {
-                return Err(Error::File {
-                    path: thermal.to_path_buf(),
-                    what: format!(
-                        "no hot liquid found: Otsu's two classes differ by {:.1} (means {:.1} and {:.1}), \
-                         less than {need}; heat the water, or give --threshold",
-                        o.hot_mean - o.cold_mean,
-                        o.cold_mean,
-                        o.hot_mean
-                    ),
-                });
-            }
-            (o.threshold, Some(OtsuReport::from(o)))
-        }
-    };
-    // Pass 2: labels and colour frames.
+    // Pass 1: the threshold. Pass 2: labels and colour frames.
+    let (threshold, otsu) = choose_threshold(cfg, thermal, &frames, &keep, first_th.full_scale)?;
+    let seq = SequenceDir::new(&tmp);
     let liquid: Vec<Result<u64>> = keep
         .par_iter()
         .enumerate()
-        .map(|(k, &(i, j))| {
-            let seq = SequenceDir::new(&tmp);
-            let t = read_thermal(j)?;
-            let v = warp(&t, &map);
-            let hot: Vec<bool> = v.iter().map(|&x| x as f64 >= threshold).collect();
-            let m = remove_small_blobs(&open(&hot, w, h, cfg.open_px), w, h, cfg.min_blob_px);
-            // Hot is liquid, and seen (a real camera sees no hidden liquid); the containers
-            // are not labelled in real recordings.
-            let liquid = Label {
-                cup: false,
-                bowl: false,
-                liquid: true,
-                visible: Visible::Liquid,
-            }
-            .encode();
-            let mut px = vec![0u8; 4 * w * h];
-            let mut n = 0;
-            for (p, &l) in px.chunks_exact_mut(4).zip(&m) {
-                if l {
-                    p.copy_from_slice(&liquid);
-                    n += 1;
-                }
-            }
-            save_png(&seq.labels(k), w, h, &px, ExtendedColorType::Rgba8)?;
-            let dst = seq.rgb(k);
-            let src = &rf.files[i];
-            if rf.scratch {
-                std::fs::rename(src, &dst).map_err(io_err(&dst))?;
-            } else if is_rgb8_png(src) {
-                std::fs::copy(src, &dst).map_err(io_err(&dst))?;
-            } else {
-                let img = image::open(src)
-                    .map_err(|e| Error::File {
-                        path: src.clone(),
-                        what: e.to_string(),
-                    })?
-                    .to_rgb8();
-                if img.dimensions() != (w as u32, h as u32) {
-                    return Err(Error::File {
-                        path: src.clone(),
-                        what: format!("{:?}, the recording is {w}x{h}", img.dimensions()),
-                    });
-                }
-                save_png(&dst, w, h, img.as_raw(), ExtendedColorType::Rgb8)?;
-            }
-            Ok(n)
-        })
+        .map(|(k, &pair)| write_frame(&seq, k, pair, &rf, &frames, threshold, cfg, (w, h)))
         .collect();
     let mut liquid_px = 0u64;
     for n in liquid {
