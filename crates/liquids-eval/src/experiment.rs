@@ -8,14 +8,13 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use liquids_data::{generate, DatasetConfig, Experiment, Phase, Shard};
-use liquids_nets::training::{latest_checkpoint, task_io, train, Task, TrainConfig};
+use liquids_nets::training::{latest_checkpoint, train, Task, TrainConfig};
 use liquids_nets::ModelKind;
 use serde::{Deserialize, Serialize};
 
-use crate::qualitative::{
-    compose_grid, display_name, read_selection, Qualitative, QualitativeOptions,
-};
-use crate::score::{write_report, Summary};
+use crate::grid::{compose_grid, read_selection};
+use crate::qualitative::{display_name, QualitativeOptions};
+use crate::score::Summary;
 use crate::visual::VideoEncoder;
 use crate::{write_atomic, write_png, Error, Result};
 
@@ -246,30 +245,18 @@ pub fn run(
                     progress(&format!("evaluating {name}"));
                     let ckpt = latest_checkpoint(&run_dir)?.join("weights.safetensors");
                     let net = liquids_nets::checkpoint::load(&ckpt, None, None, &device)?;
-                    let mut q = Qualitative::new(
-                        &dataset,
-                        e,
-                        task.truth(),
-                        &eval_dir,
-                        QualitativeOptions::new(Some(0), display_name(kind)),
-                        VideoEncoder::default(),
-                    )?;
-                    let per = crate::network::evaluate_visiting(
+                    let done = crate::evaluation::evaluate_into(
                         &net,
                         &dataset,
                         e,
-                        task_io(task),
+                        task,
                         &crate::DEFAULT_SLACKS,
+                        &eval_dir,
+                        QualitativeOptions::new(Some(0), display_name(kind)),
+                        VideoEncoder::default(),
                         &device,
-                        &mut |f| q.visit(f),
                     )?;
-                    q.finish()?;
-                    let mut acc = crate::Accumulator::new(&crate::DEFAULT_SLACKS);
-                    for (_, a) in &per {
-                        acc.merge(a);
-                    }
-                    let n = per.len();
-                    let s = write_report(&acc, &eval_dir)?;
+                    let (s, n) = (done.summary, done.per_sequence.len());
                     let text =
                         serde_json::to_string_pretty(&(&s, n)).map_err(|err| Error::File {
                             path: summary_path.clone(),

@@ -3,8 +3,10 @@
 //! `pr.svg` and `pr.png`), heatmap videos and qualitative grids.
 
 pub mod edt;
+pub mod evaluation;
 pub mod experiment;
 pub mod font;
+pub mod grid;
 pub mod metric;
 pub mod network;
 pub mod plot;

@@ -83,14 +83,15 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
     if a.predictions.is_some() && a.videos.is_some() {
         anyhow::bail!("--videos needs --run or --checkpoint with --dataset");
     }
-    let acc = if let Some(pred) = &a.predictions {
+    let s = if let Some(pred) = &a.predictions {
         let Some(labels) = &a.labels else {
             anyhow::bail!("--labels is required with --predictions")
         };
         // Scored against its truth: visible liquid for detection, all liquid otherwise.
         let task = task.truth();
         let pairs = pair_files(pred, labels).context("pairing predictions with labels")?;
-        score_pairs(&pairs, task, &a.slack).context("scoring")?
+        let acc = score_pairs(&pairs, task, &a.slack).context("scoring")?;
+        write_report(&acc, &a.out).with_context(|| format!("writing {}", a.out.display()))?
     } else {
         let ckpt = match (&a.run, &a.checkpoint) {
             (Some(run), _) => liquids_nets::training::latest_checkpoint(run)
@@ -117,52 +118,44 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
         if videos != Some(0) && !encoder.available() {
             eprintln!("ffmpeg not found: videos are kept as PNG frames");
         }
-        let mut q = liquids_eval::qualitative::Qualitative::new(
-            dataset,
-            split,
-            task.truth(),
-            &a.out,
-            liquids_eval::qualitative::QualitativeOptions::new(videos, title),
-            encoder,
-        )
-        .with_context(|| format!("opening {}", dataset.display()))?;
-        let per = liquids_eval::network::evaluate_visiting(
+        let done = liquids_eval::evaluation::evaluate_into(
             &net,
             dataset,
             split,
-            liquids_nets::training::task_io(task),
+            task,
             &a.slack,
+            &a.out,
+            liquids_eval::qualitative::QualitativeOptions::new(videos, title),
+            encoder,
             &dev,
-            &mut |f| q.visit(f),
         )
-        .with_context(|| format!("evaluating {} on {}", ckpt.display(), dataset.display()))?;
-        let shown = q
-            .finish()
-            .with_context(|| format!("writing videos and grid.png into {}", a.out.display()))?;
+        .with_context(|| {
+            format!(
+                "evaluating {} on {} into {}",
+                ckpt.display(),
+                dataset.display(),
+                a.out.display()
+            )
+        })?;
         println!(
             "{}: {} test sequences of {split}",
             ckpt.display(),
-            per.len()
+            done.per_sequence.len()
         );
-        for v in &shown.videos {
+        for v in &done.shown.videos {
             println!("  video {}", v.path().display());
         }
         println!(
             "  grid of {} sequences -> {}",
-            shown.selected.len(),
-            shown.grid.display()
+            done.shown.selected.len(),
+            done.shown.grid.display()
         );
-        let mut acc = liquids_eval::Accumulator::new(&a.slack);
-        for (_, x) in &per {
-            acc.merge(x);
-        }
         if let Some(n) = a.bootstrap {
-            let groups: Vec<liquids_eval::Accumulator> = per.into_iter().map(|(_, x)| x).collect();
+            let groups: Vec<liquids_eval::Accumulator> =
+                done.per_sequence.into_iter().map(|(_, x)| x).collect();
             let iv = liquids_eval::metric::bootstrap(&groups, n, 0);
-            std::fs::create_dir_all(&a.out)
-                .with_context(|| format!("creating {}", a.out.display()))?;
             let p = a.out.join("bootstrap.json");
-            std::fs::write(&p, serde_json::to_string_pretty(&iv)?)
+            liquids_eval::write_atomic(&p, serde_json::to_string_pretty(&iv)?.as_bytes())
                 .with_context(|| format!("writing {}", p.display()))?;
             for i in &iv {
                 let f = |v: Option<[f64; 2]>| {
@@ -179,9 +172,8 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
                 );
             }
         }
-        acc
+        done.summary
     };
-    let s = write_report(&acc, &a.out).with_context(|| format!("writing {}", a.out.display()))?;
     let f = |v: Option<f64>| v.map_or("undefined".to_string(), |x| format!("{x:.3}"));
     println!(
         "{} frames in {:.2} s -> {}",
