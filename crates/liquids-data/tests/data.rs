@@ -7,26 +7,9 @@ use liquids_data::reader::{Dataset, FrameDataset, Input, RunDataset, Target};
 use liquids_data::verify::{remove_broken, stats, verify};
 use liquids_data::{generate, DatasetConfig, Experiment, Part, Phase, Shard};
 
-/// Two coarse simulations, 6 sequences of 3 frames at 48x36.
-pub fn tiny() -> DatasetConfig {
-    let mut c = DatasetConfig::preset("quick").unwrap();
-    c.name = "tiny".into();
-    c.scenes = vec!["cup-bowl-90-fast".into(), "mug-bowl-90-fast".into()];
-    c.sim_spacing = Some(0.008);
-    c.sim_seconds = 0.3;
-    c.sequences = 6;
-    c.frames = [4, 7];
-    c.width = 48;
-    c.height = 36;
-    c.spp = 1;
-    c.negative_share = 0.2;
-    c.test_share = 0.5;
-    c.grid.views = vec![
-        "s-level-mid".into(),
-        "n-level-near".into(),
-        "e-down-mid".into(),
-    ];
-    c
+/// The shared tiny dataset (`liquids_fixtures::dataset`).
+fn tiny() -> DatasetConfig {
+    liquids_fixtures::dataset()
 }
 
 fn tree(root: &Path) -> std::collections::BTreeMap<std::path::PathBuf, Vec<u8>> {

@@ -40,11 +40,14 @@ pub struct ExperimentPreset {
 }
 
 impl ExperimentPreset {
-    /// `quick` (minutes on 2 cores), `paper` (the paper's schedule) or `tiny` (tests).
+    /// The names [`ExperimentPreset::named`] takes.
+    pub const NAMES: [&'static str; 2] = ["quick", "paper"];
+
+    /// `quick` (minutes on 2 cores) or `paper` (the paper's schedule).
     pub fn named(name: &str) -> Result<ExperimentPreset> {
         let bad = || Error::File {
             path: PathBuf::from(name),
-            what: "unknown experiment preset (valid: quick, paper, tiny)".into(),
+            what: "unknown experiment preset (valid: quick, paper)".into(),
         };
         match name {
             "paper" => Ok(ExperimentPreset {
@@ -67,31 +70,6 @@ impl ExperimentPreset {
                 lstm_batch: 1,
                 lr: 1e-3,
             }),
-            "tiny" => {
-                let mut d = DatasetConfig::preset("quick").map_err(|_| bad())?;
-                d.name = "tiny".into();
-                d.scenes = vec!["cup-bowl-90-fast".into(), "mug-bowl-90-fast".into()];
-                d.sim_spacing = Some(0.008);
-                d.sim_seconds = 1.0;
-                d.sequences = 8;
-                d.frames = [20, 28];
-                d.width = 40;
-                d.height = 32;
-                d.spp = 1;
-                d.negative_share = 0.0;
-                d.test_share = 0.5;
-                d.grid.views = vec!["s-level-mid".into(), "n-level-far".into()];
-                Ok(ExperimentPreset {
-                    name: "tiny".into(),
-                    dataset: d,
-                    iterations: 3,
-                    cnn_batch: 2,
-                    window: 2,
-                    unroll: [3, 3],
-                    lstm_batch: 1,
-                    lr: 1e-3,
-                })
-            }
             _ => Err(bad()),
         }
     }

@@ -8,7 +8,7 @@ use liquids_eval::experiment::{run, ExperimentPreset};
 fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("exp");
-    let preset = ExperimentPreset::named("tiny").unwrap();
+    let preset = liquids_fixtures::experiment();
     let mut stages = Vec::new();
     let rows = run(&[Experiment::E3, Experiment::E4], &preset, &out, &mut |m| {
         stages.push(m.to_string())

@@ -4,14 +4,15 @@ use std::path::Path;
 
 use burn::tensor::{Device, Tensor, TensorData};
 use liquids_data::reader::{Dataset, FrameDataset, Input, Target};
-use liquids_data::{generate, DatasetConfig, Experiment, Part, Phase, Shard};
+use liquids_data::{generate, Experiment, Part, Phase, Shard};
 use liquids_nets::checkpoint;
 use liquids_nets::model::{ModelKind, Net};
 use liquids_nets::training::{train, Metric, Task, TrainConfig};
 
+/// The shared tiny dataset, made for learning: one 1.2-s pour at 7 mm, two sequences of 10
+/// frames at 40x32 with liquid, all for training.
 fn tiny_dataset(root: &Path) {
-    let mut c = DatasetConfig::preset("quick").unwrap();
-    c.name = "tiny".into();
+    let mut c = liquids_fixtures::dataset();
     c.scenes = vec!["cup-bowl-90-fast".into()];
     c.sim_spacing = Some(0.007);
     c.sim_seconds = 1.2;
@@ -19,7 +20,6 @@ fn tiny_dataset(root: &Path) {
     c.frames = [24, 34];
     c.width = 40;
     c.height = 32;
-    c.spp = 1;
     c.negative_share = 0.0;
     c.test_share = 0.0;
     c.grid.views = vec!["s-level-near".into()];

@@ -8,20 +8,12 @@ use liquids_real::calibrate::{calibrate, CalibrationConfig};
 use liquids_real::import::{import, ImportConfig};
 use liquids_real::rig::run_rig;
 use liquids_render::RenderConfig;
-use liquids_scene::{ContainerKind, SceneConfig, Trajectory};
-use liquids_sim::{simulate, Preset, SimConfig};
 
+/// The shared tiny pour from a 90 % cup, so liquid leaves it within the first second.
 fn tiny_sim(dir: &Path) {
-    let scene = SceneConfig {
-        source: ContainerKind::Cup,
-        target: ContainerKind::Bowl,
-        fill: 0.9,
-        trajectory: Trajectory::Fast,
-    };
-    let mut cfg = SimConfig::new(scene, Preset::Quick);
-    cfg.solver.spacing = 0.008;
-    cfg.seconds = 1.0;
-    simulate(&cfg, dir, &mut |_| {}).unwrap();
+    let mut cfg = liquids_fixtures::sim_config(1.0);
+    cfg.scene.fill = 0.9;
+    liquids_fixtures::simulate_into(&cfg, dir);
 }
 
 fn rig(root: &Path) -> PathBuf {

@@ -13,8 +13,8 @@ use liquids_render::trace::{
     render_labels, render_rgb, BackgroundPlane, Instance, LiquidOptics, Object, World,
 };
 use liquids_render::{Bvh, Error, SurfaceConfig};
-use liquids_scene::{Container, ContainerKind, Pose, SceneConfig, Trajectory, TriMesh};
-use liquids_sim::{simulate, Preset, SimConfig};
+use liquids_scene::{Container, ContainerKind, Pose, SceneConfig, TriMesh};
+use liquids_sim::SimConfig;
 
 fn bvh(m: &TriMesh) -> Arc<Bvh> {
     Arc::new(Bvh::build(&m.positions, &m.normals, &m.triangles))
@@ -457,18 +457,11 @@ fn visible_label_and_colour_agree_at_the_edges() {
     }
 }
 
+/// The shared tiny pour, 0.2 s after a 0.05-s settle.
 fn tiny_sim(dir: &Path) -> SimConfig {
-    let scene = SceneConfig {
-        source: ContainerKind::Cup,
-        target: ContainerKind::Bowl,
-        fill: 0.6,
-        trajectory: Trajectory::Fast,
-    };
-    let mut cfg = SimConfig::new(scene, Preset::Quick);
-    cfg.solver.spacing = 0.008;
-    cfg.seconds = 0.2;
+    let mut cfg = liquids_fixtures::sim_config(0.2);
     cfg.settle_seconds = 0.05;
-    simulate(&cfg, dir, &mut |_| {}).unwrap();
+    liquids_fixtures::simulate_into(&cfg, dir);
     cfg
 }
 

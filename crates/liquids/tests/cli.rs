@@ -71,8 +71,9 @@ fn unknown_names_list_the_valid_ones() {
         &["simulate", "--bowl", "cup", "--out", out.to_str().unwrap()],
         None,
     );
+    // A source is not offered as a target.
     assert!(
-        stderr(&o).contains("cannot be the target"),
+        !o.status.success() && stderr(&o).contains("bowl, dog-dish, fruit-bowl"),
         "{}",
         stderr(&o)
     );
@@ -283,22 +284,15 @@ fn render_writes_a_sequence_and_names_bad_input() {
     );
 }
 
-/// The tiny dataset of `liquids-data`'s tests, as a TOML file.
+/// The shared tiny dataset with a third scene, 0.5 s of pour and 8 frames at 64x48 (so that a
+/// run lasts long enough to be killed mid-way), as a TOML file.
 fn tiny_toml(dir: &Path) -> std::path::PathBuf {
-    let mut c = liquids_data::DatasetConfig::preset("quick").unwrap();
-    c.name = "tiny".into();
-    c.scenes = vec![
-        "cup-bowl-90-fast".into(),
-        "mug-bowl-90-fast".into(),
-        "cup-dog-dish-90-fast".into(),
-    ];
-    c.sim_spacing = Some(0.008);
+    let mut c = liquids_fixtures::dataset();
+    c.scenes.push("cup-dog-dish-90-fast".into());
     c.sim_seconds = 0.5;
-    c.sequences = 6;
     c.frames = [4, 12];
     c.width = 64;
     c.height = 48;
-    c.spp = 1;
     let p = dir.join("tiny.toml");
     std::fs::write(&p, c.to_toml_documented()).unwrap();
     p

@@ -10,9 +10,11 @@ use liquids_eval::experiment::{run, ExperimentPreset};
 #[derive(Parser)]
 pub struct Args {
     /// e1, e2, e3, e4 or all.
+    #[arg(value_parser = clap::builder::PossibleValuesParser::new(["e1", "e2", "e3", "e4", "all"]))]
     which: String,
     /// quick (minutes on 2 cores) or paper (the paper's dataset and schedule).
-    #[arg(long, default_value = "quick")]
+    #[arg(long, default_value = "quick",
+          value_parser = clap::builder::PossibleValuesParser::new(ExperimentPreset::NAMES))]
     preset: String,
     /// Print the plan (dataset, networks, schedule) and stop.
     #[arg(long)]

@@ -6,6 +6,7 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use liquids_data::{generate, DatasetConfig, Event, Phase, Shard};
 
+use crate::names::names;
 use crate::progress::bar;
 
 #[derive(Parser)]
@@ -21,8 +22,8 @@ pub struct Args {
     #[arg(long)]
     shard: Option<String>,
     /// `sims`, `renders`, or `all` (simulations, then renders).
-    #[arg(long, default_value = "all")]
-    phase: String,
+    #[arg(long, default_value = "all", value_parser = names(&Phase::ALL, Phase::name))]
+    phase: Phase,
     /// The dataset directory.
     #[arg(long, required_unless_present = "print_preset")]
     out: Option<PathBuf>,
@@ -46,7 +47,7 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         bail!("--out is required");
     };
     let cfg = load_config(&a.preset)?;
-    let phase: Phase = a.phase.parse().context("--phase")?;
+    let phase = a.phase;
     let shard = match &a.shard {
         Some(s) => Shard::parse(s).context("--shard")?,
         None => Shard::from_env(|k| std::env::var(k).ok())

@@ -8,6 +8,7 @@ use liquids_scene::{ContainerKind, SceneConfig, Trajectory};
 use liquids_sim::pour::{self, Progress};
 use liquids_sim::{Preset, SimConfig, SimReport};
 
+use crate::names::names;
 use crate::progress::bar;
 
 /// Extra per-frame exports.
@@ -20,20 +21,20 @@ pub enum Export {
 #[derive(Parser)]
 pub struct Args {
     /// Source container: cup, bottle or mug.
-    #[arg(long, default_value = "cup")]
-    cup: String,
+    #[arg(long, default_value = "cup", value_parser = names(&ContainerKind::SOURCES, ContainerKind::name))]
+    cup: ContainerKind,
     /// Target container: bowl, dog-dish or fruit-bowl.
-    #[arg(long, default_value = "bowl")]
-    bowl: String,
+    #[arg(long, default_value = "bowl", value_parser = names(&ContainerKind::TARGETS, ContainerKind::name))]
+    bowl: ContainerKind,
     /// Initial fill of the source, a fraction of its brimful volume in (0, 1).
     #[arg(long, default_value_t = 0.6, allow_negative_numbers = true)]
     fill: f64,
     /// Pouring trajectory: slow, fast or partial.
-    #[arg(long, default_value = "slow")]
-    trajectory: String,
+    #[arg(long, default_value = "slow", value_parser = names(&Trajectory::ALL, Trajectory::name))]
+    trajectory: Trajectory,
     /// Resolution preset: quick, default or fine.
-    #[arg(long, default_value = "default")]
-    preset: String,
+    #[arg(long, default_value = "default", value_parser = names(&Preset::ALL, Preset::name))]
+    preset: Preset,
     /// Particle spacing (m), overriding the preset's.
     #[arg(long)]
     spacing: Option<f32>,
@@ -59,8 +60,7 @@ pub struct Args {
 }
 
 fn config(args: &Args, scene: SceneConfig) -> Result<SimConfig> {
-    let preset: Preset = args.preset.parse().context("--preset")?;
-    let mut cfg = SimConfig::new(scene, preset);
+    let mut cfg = SimConfig::new(scene, args.preset);
     if let Some(s) = args.spacing {
         cfg.solver.spacing = s;
     }
@@ -140,13 +140,10 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
         return Ok(());
     }
     let scene = SceneConfig {
-        source: args.cup.parse::<ContainerKind>().context("--cup")?,
-        target: args.bowl.parse::<ContainerKind>().context("--bowl")?,
+        source: args.cup,
+        target: args.bowl,
         fill: args.fill,
-        trajectory: args
-            .trajectory
-            .parse::<Trajectory>()
-            .context("--trajectory")?,
+        trajectory: args.trajectory,
     };
     scene.validate().context("invalid scene")?;
     let cfg = config(&args, scene)?;

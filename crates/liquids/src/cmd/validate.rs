@@ -7,6 +7,7 @@ use clap::{Parser, ValueEnum};
 use liquids_sim::dam_break::{self, DamBreakConfig, Limits};
 use liquids_sim::Preset;
 
+use crate::names::names;
 use crate::progress::bar;
 
 /// Which validation to run.
@@ -24,8 +25,8 @@ pub struct Args {
     #[arg(long)]
     out: PathBuf,
     /// Resolution preset: quick, default or fine.
-    #[arg(long, default_value = "default")]
-    preset: String,
+    #[arg(long, default_value = "default", value_parser = names(&Preset::ALL, Preset::name))]
+    preset: Preset,
     /// Experimental surge front table (`T,Z` CSV); defaults to the built-in Martin & Moyce data.
     #[arg(long)]
     reference: Option<PathBuf>,
@@ -50,7 +51,7 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
 }
 
 fn dam(args: Args, quiet: bool) -> Result<()> {
-    let preset: Preset = args.preset.parse().context("--preset")?;
+    let preset = args.preset;
     let text = match &args.reference {
         Some(p) => {
             std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
