@@ -4,6 +4,7 @@
 //! ```text
 //! EVAL_DIR/
 //!   pr.csv, pr.svg, pr.png, summary.json   the scores (crate::score::write_report)
+//!   sequences.json                         each test sequence's counts (for bootstrap intervals)
 //!   grid.png, selected/                    the qualitative grid and its frames
 //!   <sequence>.mp4 (or <sequence>/)        heatmap videos (crate::qualitative)
 //! ```
@@ -19,7 +20,40 @@ use crate::metric::Accumulator;
 use crate::qualitative::{Qualitative, QualitativeOptions, QualitativeReport};
 use crate::score::{write_report, Summary};
 use crate::visual::VideoEncoder;
-use crate::Result;
+use crate::{write_atomic, Error, Result};
+
+/// The counts of one test sequence, as `sequences.json` lists them.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SequenceCounts {
+    /// The sequence id.
+    pub sequence: String,
+    /// Its counts at every slack and threshold.
+    pub counts: Accumulator,
+}
+
+/// Writes `dir/sequences.json`.
+pub fn write_sequences(dir: &Path, per_sequence: &[(String, Accumulator)]) -> Result<()> {
+    let rows: Vec<SequenceCounts> = per_sequence
+        .iter()
+        .map(|(id, a)| SequenceCounts {
+            sequence: id.clone(),
+            counts: a.clone(),
+        })
+        .collect();
+    let p = dir.join("sequences.json");
+    let text = serde_json::to_string(&rows).map_err(|e| Error::File {
+        path: p.clone(),
+        what: e.to_string(),
+    })?;
+    write_atomic(&p, text.as_bytes())
+}
+
+/// `dir/sequences.json`, if it is there and reads.
+pub fn read_sequences(dir: &Path) -> Option<Vec<(String, Accumulator)>> {
+    let text = std::fs::read_to_string(dir.join("sequences.json")).ok()?;
+    let rows: Vec<SequenceCounts> = serde_json::from_str(&text).ok()?;
+    Some(rows.into_iter().map(|r| (r.sequence, r.counts)).collect())
+}
 
 /// What [`evaluate_into`] measured and wrote.
 #[derive(Clone, Debug)]
@@ -65,6 +99,7 @@ pub fn evaluate_into(
         total.merge(a);
     }
     let summary = write_report(&total, out)?;
+    write_sequences(out, &per_sequence)?;
     Ok(Evaluation {
         per_sequence,
         total,

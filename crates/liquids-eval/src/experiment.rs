@@ -3,6 +3,7 @@
 //! leaves its output in `DIR/` and is skipped when rerun, so a crashed run resumes from the
 //! last finished stage (a training stage resumes from its last checkpoint).
 
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -12,10 +13,13 @@ use liquids_nets::training::{latest_checkpoint, train, Task, TrainConfig};
 use liquids_nets::ModelKind;
 use serde::{Deserialize, Serialize};
 
+use crate::evaluation::read_sequences;
 use crate::grid::{compose_grid, read_selection};
+use crate::metric::{bootstrap, bootstrap_difference, Interval};
 use crate::qualitative::{display_name, QualitativeOptions};
 use crate::score::Summary;
 use crate::visual::VideoEncoder;
+use crate::Accumulator;
 use crate::{write_atomic, write_png, Error, Result};
 
 /// Sizes of an experiment run.
@@ -139,6 +143,93 @@ pub struct Row {
     pub sequences: usize,
     /// Seconds of training and of evaluation in the run that did them (0 when reused).
     pub seconds: [f64; 2],
+    /// 95 % intervals per slack from resampling the test sequences ([`BOOTSTRAP_RESAMPLES`]).
+    pub ci95: Vec<Interval>,
+    /// Each test sequence's counts, in id order.
+    #[serde(skip)]
+    pub per_sequence: Vec<(String, Accumulator)>,
+}
+
+/// Resamples of the test sequences behind every interval an experiment reports.
+pub const BOOTSTRAP_RESAMPLES: usize = 1000;
+
+/// `results.json`: an experiment's figures, for machines.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Results {
+    /// The preset's name.
+    pub preset: String,
+    /// One row per network evaluated.
+    pub rows: Vec<ResultRow>,
+}
+
+/// One row of `results.json`. Maps are keyed by the slack in pixels (`"2"`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ResultRow {
+    /// `e1` .. `e4`.
+    pub experiment: Experiment,
+    /// `cnn`, `mfcnn` or `lstm`.
+    pub model: ModelKind,
+    /// `detection`, `tracking` or `both`.
+    pub task: Task,
+    /// Best F1 over thresholds, per slack (`null`: undefined).
+    pub best_f1: BTreeMap<String, Option<f64>>,
+    /// Average precision, per slack.
+    pub average_precision: BTreeMap<String, Option<f64>>,
+    /// 95 % bootstrap interval of the best F1, per slack.
+    pub best_f1_ci95: BTreeMap<String, Option<[f64; 2]>>,
+    /// Test sequences.
+    pub test_sequences: usize,
+    /// Test frames.
+    pub test_frames: usize,
+    /// Training iterations.
+    pub iterations: usize,
+}
+
+/// The key of slack `s` (pixels) in `results.json`: `"2"`, `"0.5"`.
+fn slack_key(s: f64) -> String {
+    if s.fract() == 0.0 {
+        format!("{}", s as i64)
+    } else {
+        format!("{s}")
+    }
+}
+
+impl Results {
+    /// The results of `rows` at `preset`.
+    pub fn new(preset: &ExperimentPreset, rows: &[Row]) -> Results {
+        let rows = rows
+            .iter()
+            .map(|r| ResultRow {
+                experiment: r.experiment,
+                model: r.model,
+                task: r.task,
+                best_f1: r
+                    .summary
+                    .slacks
+                    .iter()
+                    .map(|x| (slack_key(x.slack), x.best_f1))
+                    .collect(),
+                average_precision: r
+                    .summary
+                    .slacks
+                    .iter()
+                    .map(|x| (slack_key(x.slack), x.average_precision))
+                    .collect(),
+                best_f1_ci95: r
+                    .ci95
+                    .iter()
+                    .map(|x| (slack_key(x.slack), x.best_f1))
+                    .collect(),
+                test_sequences: r.sequences,
+                test_frames: r.summary.frames,
+                iterations: preset.iterations,
+            })
+            .collect();
+        Results {
+            preset: preset.name.clone(),
+            rows,
+        }
+    }
 }
 
 /// Progress messages.
@@ -212,13 +303,15 @@ pub fn run(
             let eval_dir = out.join("eval").join(&name);
             let summary_path = eval_dir.join("summary.json");
             let t = Instant::now();
-            // Reused only when both the summary and the grid's selected frames are there.
+            // Reused only when the summary, the per-sequence counts and the grid's selected
+            // frames are all there.
             let reuse = std::fs::read_to_string(&summary_path)
                 .ok()
-                .and_then(|s| serde_json::from_str::<(Summary, usize)>(&s).ok())
-                .filter(|_| read_selection(&eval_dir).is_some());
-            let (summary, sequences, eval_s) = match reuse {
-                Some((s, n)) => (s, n, 0.0),
+                .and_then(|s| serde_json::from_str::<Summary>(&s).ok())
+                .filter(|_| read_selection(&eval_dir).is_some())
+                .zip(read_sequences(&eval_dir));
+            let (summary, per_sequence, eval_s) = match reuse {
+                Some((s, per)) => (s, per, 0.0),
                 None => {
                     progress(&format!("evaluating {name}"));
                     let ckpt = latest_checkpoint(&run_dir)?.join("weights.safetensors");
@@ -234,16 +327,11 @@ pub fn run(
                         VideoEncoder::default(),
                         &device,
                     )?;
-                    let (s, n) = (done.summary, done.per_sequence.len());
-                    let text =
-                        serde_json::to_string_pretty(&(&s, n)).map_err(|err| Error::File {
-                            path: summary_path.clone(),
-                            what: err.to_string(),
-                        })?;
-                    write_atomic(&summary_path, text.as_bytes())?;
-                    (s, n, t.elapsed().as_secs_f64())
+                    (done.summary, done.per_sequence, t.elapsed().as_secs_f64())
                 }
             };
+            let groups: Vec<Accumulator> = per_sequence.iter().map(|(_, a)| a.clone()).collect();
+            let ci95 = bootstrap(&groups, BOOTSTRAP_RESAMPLES, 0);
             stages.push((format!("train {name}"), train_s));
             stages.push((format!("eval {name}"), eval_s));
             rows.push(Row {
@@ -251,12 +339,21 @@ pub fn run(
                 model: kind,
                 task,
                 summary,
-                sequences,
+                sequences: per_sequence.len(),
                 seconds: [train_s, eval_s],
+                ci95,
+                per_sequence,
             });
         }
         figures.push(experiment_grid(e, &dataset, out)?);
     }
+    let results = Results::new(preset, &rows);
+    let p = out.join("results.json");
+    let text = serde_json::to_string_pretty(&results).map_err(|e| Error::File {
+        path: p.clone(),
+        what: e.to_string(),
+    })?;
+    write_atomic(&p, text.as_bytes())?;
     let report = report(preset, &rows, &stages, &figures);
     let p = out.join("REPORT.md");
     write_atomic(&p, report.as_bytes())?;
@@ -305,6 +402,48 @@ fn f1_at(r: &Row, slack: f64) -> Option<f64> {
         .and_then(|s| s.best_f1)
 }
 
+/// Whether `a` beats `b` in best F1 at `slack`: "held [lo, hi]", "did not hold [lo, hi]" or
+/// "cannot be told apart [lo, hi]" from the 95 % bootstrap interval of the difference (paired
+/// when both were scored on the same test sequences), or "not measured".
+fn ordering(a: Option<&Row>, b: Option<&Row>, slack: f64) -> String {
+    let (Some(a), Some(b)) = (a, b) else {
+        return "not measured".into();
+    };
+    let Some(k) = a
+        .per_sequence
+        .first()
+        .and_then(|(_, acc)| acc.counts.iter().position(|c| c.slack == slack))
+    else {
+        return "not measured".into();
+    };
+    let ids = |r: &Row| {
+        r.per_sequence
+            .iter()
+            .map(|(id, _)| id.clone())
+            .collect::<Vec<_>>()
+    };
+    let paired = ids(a) == ids(b);
+    let groups = |r: &Row| {
+        r.per_sequence
+            .iter()
+            .map(|(_, x)| x.clone())
+            .collect::<Vec<_>>()
+    };
+    match bootstrap_difference(&groups(a), &groups(b), k, paired, BOOTSTRAP_RESAMPLES, 0) {
+        None => "undefined".into(),
+        Some([lo, hi]) => {
+            let verdict = if lo > 0.0 {
+                "held"
+            } else if hi < 0.0 {
+                "did not hold"
+            } else {
+                "cannot be told apart"
+            };
+            format!("{verdict}, difference {lo:+.3} .. {hi:+.3}")
+        }
+    }
+}
+
 fn report(
     preset: &ExperimentPreset,
     rows: &[Row],
@@ -332,8 +471,8 @@ fn report(
         preset.lstm_batch,
         preset.lr
     );
-    let _ = writeln!(s, "| experiment | network | task | test sequences | best F1 slack 0 | 1 | 2 | 4 | 8 | AP slack 2 |");
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "| experiment | network | task | test sequences | best F1 slack 0 | 1 | 2 | 95 % CI at 2 | 4 | 8 | AP slack 2 |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
     for r in rows {
         let ap = r
             .summary
@@ -341,9 +480,17 @@ fn report(
             .iter()
             .find(|x| x.slack == 2.0)
             .and_then(|x| x.average_precision);
+        let ci = r
+            .ci95
+            .iter()
+            .find(|x| x.slack == 2.0)
+            .and_then(|x| x.best_f1)
+            .map_or("undefined".to_string(), |[lo, hi]| {
+                format!("{lo:.3} .. {hi:.3}")
+            });
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             r.experiment,
             r.model,
             r.task,
@@ -351,6 +498,7 @@ fn report(
             fmt(f1_at(r, 0.0)),
             fmt(f1_at(r, 1.0)),
             fmt(f1_at(r, 2.0)),
+            ci,
             fmt(f1_at(r, 4.0)),
             fmt(f1_at(r, 8.0)),
             fmt(ap)
@@ -383,45 +531,44 @@ fn report(
         s,
         "## The paper's findings, side by side (best F1 at slack 2)\n"
     );
-    let get = |e: Experiment, m: ModelKind| {
-        rows.iter()
-            .find(|r| r.experiment == e && r.model == m)
-            .and_then(|r| f1_at(r, 2.0))
-    };
-    let held = |b: Option<bool>| match b {
-        Some(true) => "held",
-        Some(false) => "did not hold",
-        None => "not measured",
-    };
+    let _ = writeln!(
+        s,
+        "Each ordering is judged by the 95 % bootstrap interval of the difference in best F1 \
+         ({BOOTSTRAP_RESAMPLES} resamples of the test sequences; paired where both networks \
+         saw the same test set): held when the whole interval is above 0, did not hold when \
+         it is below, cannot be told apart when it contains 0.\n"
+    );
+    let row = |e: Experiment, m: ModelKind| rows.iter().find(|r| r.experiment == e && r.model == m);
+    let get = |e: Experiment, m: ModelKind| row(e, m).and_then(|r| f1_at(r, 2.0));
     for (e, label) in [
         (Experiment::E1, "E1 detection"),
         (Experiment::E3, "E3 tracking"),
     ] {
         let (c, m, l) = (
-            get(e, ModelKind::Cnn),
-            get(e, ModelKind::MfCnn),
-            get(e, ModelKind::Lstm),
+            row(e, ModelKind::Cnn),
+            row(e, ModelKind::MfCnn),
+            row(e, ModelKind::Lstm),
         );
-        let order = match (c, m, l) {
-            (Some(c), Some(m), Some(l)) => Some(l > m && m > c),
-            _ => None,
-        };
-        let mf = match (c, m) {
-            (Some(c), Some(m)) => Some(m > c),
-            _ => None,
-        };
-        let _ = writeln!(s, "- {label}: MF-CNN beats CNN — {} (CNN {}, MF-CNN {}); LSTM-CNN > MF-CNN > CNN — {} (LSTM-CNN {}).", held(mf), fmt(c), fmt(m), held(order), fmt(l));
+        let _ = writeln!(
+            s,
+            "- {label}: MF-CNN > CNN — {} (CNN {}, MF-CNN {}); LSTM-CNN > MF-CNN — {} (LSTM-CNN {}).",
+            ordering(m, c, 2.0),
+            fmt(get(e, ModelKind::Cnn)),
+            fmt(get(e, ModelKind::MfCnn)),
+            ordering(l, m, 2.0),
+            fmt(get(e, ModelKind::Lstm)),
+        );
     }
-    let (e1, e2) = (
-        get(Experiment::E1, ModelKind::Lstm),
-        get(Experiment::E2, ModelKind::Lstm),
-    );
     let _ = writeln!(
         s,
-        "- Multi-view detection (E2) lower than fixed-view (E1), LSTM-CNN — {} (E1 {}, E2 {}).",
-        held(e1.zip(e2).map(|(a, b)| b < a)),
-        fmt(e1),
-        fmt(e2)
+        "- Multi-view detection (E2) lower than fixed-view (E1), LSTM-CNN: E1 > E2 — {} (E1 {}, E2 {}).",
+        ordering(
+            row(Experiment::E1, ModelKind::Lstm),
+            row(Experiment::E2, ModelKind::Lstm),
+            2.0
+        ),
+        fmt(get(Experiment::E1, ModelKind::Lstm)),
+        fmt(get(Experiment::E2, ModelKind::Lstm))
     );
     let _ = writeln!(s, "- E4 (detection + tracking from RGB, LSTM-CNN from E1's weights): best F1 at slack 2 = {}.", fmt(get(Experiment::E4, ModelKind::Lstm)));
     let _ = writeln!(

@@ -351,6 +351,41 @@ mod tests {
     }
 
     #[test]
+    fn the_difference_interval_tells_a_clear_winner_from_a_tie() {
+        let (w, h) = (12, 10);
+        let truth: Vec<bool> = (0..w * h).map(|i| i % 5 == 0).collect();
+        // Sequence k: network a finds the truth, b predicts a shifted, noisier copy.
+        let seq = |good: bool, k: usize| {
+            let p: Vec<f32> = (0..w * h)
+                .map(|i| {
+                    let hit = if good { truth[i] } else { (i + k) % 3 == 0 };
+                    if hit {
+                        0.9
+                    } else {
+                        0.1
+                    }
+                })
+                .collect();
+            let mut acc = Accumulator::new(&[0.0, 2.0]);
+            acc.add(&p, &truth, w, h);
+            acc
+        };
+        let a: Vec<Accumulator> = (0..8).map(|k| seq(true, k)).collect();
+        let b: Vec<Accumulator> = (0..8).map(|k| seq(false, k)).collect();
+        let [lo, hi] = bootstrap_difference(&a, &b, 0, true, 200, 0).unwrap();
+        assert!(lo > 0.0 && hi >= lo, "{lo} {hi}");
+        let [lo, hi] = bootstrap_difference(&b, &a, 0, false, 200, 0).unwrap();
+        assert!(hi < 0.0, "{lo} {hi}");
+        // A network against itself: exactly 0, paired.
+        assert_eq!(
+            bootstrap_difference(&a, &a, 0, true, 50, 1),
+            Some([0.0, 0.0])
+        );
+        // Paired needs the same sequences.
+        assert_eq!(bootstrap_difference(&a, &b[..3], 0, true, 50, 1), None);
+    }
+
+    #[test]
     fn parallel_accumulation_equals_sequential() {
         let (w, h) = (20, 15);
         let frames: Vec<(Vec<f32>, Vec<bool>, usize, usize)> = (0..8)
@@ -394,6 +429,64 @@ fn percentiles(mut v: Vec<f64>) -> Option<[f64; 2]> {
     Some([at(0.025), at(0.975)])
 }
 
+/// The splitmix64 stream the bootstraps draw from, seeded.
+fn stream(seed: u64) -> impl FnMut() -> u64 {
+    let mut state = seed ^ 0x9E37_79B9_7F4A_7C15;
+    move || {
+        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+}
+
+/// The best F1 at slack index `k` of the resample `pick` of `groups`.
+fn resampled_f1(groups: &[Accumulator], pick: &[usize], k: usize) -> Option<f64> {
+    let first = groups.first()?;
+    let mut acc = Accumulator::new(&[first.counts[k].slack]);
+    for &i in pick {
+        acc.counts[0].add(&groups[i].counts[k]);
+        acc.frames += groups[i].frames;
+    }
+    acc.counts[0].summary().best_f1
+}
+
+/// A 95 % bootstrap interval of `F1(a) - F1(b)`, the best F1 at slack index `k`, from `n`
+/// seeded resamples of the test sequences. `paired`: `a[i]` and `b[i]` are the same sequence
+/// (two networks on one test set), resampled together; otherwise each side is resampled on
+/// its own (two test sets). `None` when F1 is undefined in every resample.
+pub fn bootstrap_difference(
+    a: &[Accumulator],
+    b: &[Accumulator],
+    k: usize,
+    paired: bool,
+    n: usize,
+    seed: u64,
+) -> Option<[f64; 2]> {
+    if a.is_empty() || b.is_empty() || (paired && a.len() != b.len()) {
+        return None;
+    }
+    let mut next = stream(seed);
+    let mut diffs = Vec::with_capacity(n);
+    for _ in 0..n {
+        let pa: Vec<usize> = (0..a.len())
+            .map(|_| (next() % a.len() as u64) as usize)
+            .collect();
+        let pb: Vec<usize> = if paired {
+            pa.clone()
+        } else {
+            (0..b.len())
+                .map(|_| (next() % b.len() as u64) as usize)
+                .collect()
+        };
+        if let (Some(x), Some(y)) = (resampled_f1(a, &pa, k), resampled_f1(b, &pb, k)) {
+            diffs.push(x - y);
+        }
+    }
+    percentiles(diffs)
+}
+
 /// 95 % intervals of the best F1 and the average precision per slack, by resampling the
 /// `groups` (test sequences) with replacement `n` times; seeded, so reproducible.
 pub fn bootstrap(groups: &[Accumulator], n: usize, seed: u64) -> Vec<Interval> {
@@ -401,14 +494,7 @@ pub fn bootstrap(groups: &[Accumulator], n: usize, seed: u64) -> Vec<Interval> {
         return Vec::new();
     };
     let slacks: Vec<f64> = first.counts.iter().map(|c| c.slack).collect();
-    let mut state = seed ^ 0x9E37_79B9_7F4A_7C15;
-    let mut next = move || {
-        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    };
+    let mut next = stream(seed);
     let mut f1s = vec![Vec::new(); slacks.len()];
     let mut aps = vec![Vec::new(); slacks.len()];
     for _ in 0..n {

@@ -55,6 +55,52 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
             "{report}"
         );
     }
+    // results.json: one row per network, the numbers of the summaries, an interval around
+    // each defined F1; summary.json is the same object `liquids eval` writes.
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    assert_eq!(results["preset"], "tiny");
+    let jrows = results["rows"].as_array().unwrap();
+    assert_eq!(jrows.len(), rows.len());
+    for (j, r) in jrows.iter().zip(&rows) {
+        assert_eq!(j["experiment"], r.experiment.name());
+        assert_eq!(j["model"], r.model.name());
+        assert_eq!(j["test_sequences"], r.sequences);
+        assert_eq!(j["test_frames"], r.summary.frames);
+        assert_eq!(j["iterations"], preset.iterations);
+        let f1 = r.summary.slacks[2].best_f1;
+        let jf = j["best_f1"]["2"].as_f64();
+        assert!(
+            jf.zip(f1).map_or(jf == f1, |(p, q)| (p - q).abs() < 1e-12),
+            "{jf:?} {f1:?}"
+        );
+        if let Some(f) = f1 {
+            let ci = j["best_f1_ci95"]["2"].as_array().unwrap();
+            let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+            assert!(
+                lo <= hi && (0.0..=1.0).contains(&lo) && hi <= 1.0,
+                "{ci:?} around {f}"
+            );
+        }
+        let eval = out
+            .join("eval")
+            .join(format!("{}-{}", r.experiment, r.model));
+        let summary: liquids_eval::score::Summary =
+            serde_json::from_str(&std::fs::read_to_string(eval.join("summary.json")).unwrap())
+                .unwrap();
+        assert_eq!(summary.frames, r.summary.frames);
+        for (x, y) in summary.slacks.iter().zip(&r.summary.slacks) {
+            assert_eq!(x.truth_pixels, y.truth_pixels);
+            assert!(x
+                .best_f1
+                .zip(y.best_f1)
+                .is_none_or(|(p, q)| (p - q).abs() < 1e-12));
+        }
+    }
+    assert!(
+        report.contains("95 % bootstrap interval of the difference"),
+        "{report}"
+    );
     // Tracking has liquid in the test frames: its F1 is defined.
     assert!(rows
         .iter()
