@@ -5,6 +5,7 @@
 //! EVAL_DIR/
 //!   pr.csv, pr.svg, pr.png, summary.json   the scores (crate::score::write_report)
 //!   sequences.json                         each test sequence's counts (for bootstrap intervals)
+//!   curves.svg, curves.png                 the run's learning curves (write_curves)
 //!   grid.png, selected/                    the qualitative grid and its frames
 //!   <sequence>.mp4 (or <sequence>/)        heatmap videos (crate::qualitative)
 //! ```
@@ -17,6 +18,7 @@ use liquids_nets::training::{task_io, Task};
 use liquids_nets::Net;
 
 use crate::metric::Accumulator;
+use crate::network::{evaluate_limited, Limit};
 use crate::qualitative::{Qualitative, QualitativeOptions, QualitativeReport};
 use crate::score::{write_report, Summary};
 use crate::visual::VideoEncoder;
@@ -106,4 +108,117 @@ pub fn evaluate_into(
         summary,
         shown,
     })
+}
+
+/// The fixed held-out subset a run is scored on while it trains (`--eval-every`): the first
+/// `sequences` test sequences of the split, in id order, each from its first frame.
+#[derive(Clone, Debug)]
+pub struct HeldOutSubset {
+    dataset: std::path::PathBuf,
+    split: Experiment,
+    task: Task,
+    limit: Limit,
+    weights: liquids_nets::loss::LossWeights,
+}
+
+/// Test sequences scored during training by default.
+pub const HELDOUT_SEQUENCES: usize = 2;
+
+/// Frames of each scored by default.
+pub const HELDOUT_FRAMES: usize = 16;
+
+impl HeldOutSubset {
+    /// The subset of `dataset`'s test part of `split` for `task`, its loss weighted by
+    /// `weights`; refused when the split has no test sequences.
+    pub fn new(
+        dataset: &Path,
+        split: Experiment,
+        task: Task,
+        sequences: usize,
+        frames: usize,
+        weights: liquids_nets::loss::LossWeights,
+    ) -> Result<HeldOutSubset> {
+        let ds = liquids_data::Dataset::open(dataset)?;
+        if ds.split(split, liquids_data::Part::Test).is_empty() {
+            return Err(Error::File {
+                path: dataset.join("dataset.json"),
+                what: format!(
+                    "split {split} has no test sequences to score during training (--eval-every)"
+                ),
+            });
+        }
+        if sequences == 0 || frames == 0 {
+            return Err(Error::File {
+                path: dataset.to_path_buf(),
+                what: "the held-out subset needs at least one sequence and one frame".into(),
+            });
+        }
+        Ok(HeldOutSubset {
+            dataset: dataset.to_path_buf(),
+            split,
+            task,
+            limit: Limit {
+                sequences: Some(sequences),
+                frames: Some(frames),
+            },
+            weights,
+        })
+    }
+
+    /// The network's weighted loss (as training's, from its probabilities) and best F1 at
+    /// slack 2 on the subset.
+    pub fn score(&self, net: &Net) -> Result<liquids_nets::training::HeldOut> {
+        let (mut num, mut den) = (0.0f64, 0.0f64);
+        let (wp, wn) = (self.weights.positive as f64, self.weights.negative as f64);
+        let per = evaluate_limited(
+            net,
+            &self.dataset,
+            self.split,
+            task_io(self.task),
+            &[2.0],
+            self.limit,
+            &Device::flex(),
+            &mut |f| {
+                for (&p, &t) in f.probability.iter().zip(f.truth) {
+                    let (w, pt) = if t { (wp, p) } else { (wn, 1.0 - p) };
+                    num -= w * (pt as f64).max(1e-12).ln();
+                    den += w;
+                }
+                Ok(())
+            },
+        )?;
+        let mut total = Accumulator::new(&[2.0]);
+        for (_, a) in &per {
+            total.merge(a);
+        }
+        Ok(liquids_nets::training::HeldOut {
+            loss: num / den.max(1e-12),
+            f1: total.counts[0].summary().best_f1,
+        })
+    }
+
+    /// [`HeldOutSubset::score`] with its error as the training crate's.
+    pub fn score_for_training(
+        &self,
+        net: &Net,
+    ) -> liquids_nets::Result<liquids_nets::training::HeldOut> {
+        self.score(net)
+            .map_err(|e| liquids_nets::Error::Config(format!("scoring the held-out subset: {e}")))
+    }
+}
+
+/// Draws the learning curves of the run `run` (its `metrics.jsonl`) as `out/curves.svg` and
+/// `out/curves.png`, titled `title`.
+pub fn write_curves(run: &Path, out: &Path, title: &str) -> Result<()> {
+    let metrics = liquids_nets::training::read_metrics(run)?;
+    let figure = crate::plot::curves_figure(&metrics, title);
+    std::fs::create_dir_all(out).map_err(|source| Error::Io {
+        path: out.to_path_buf(),
+        source,
+    })?;
+    write_atomic(&out.join("curves.svg"), figure.to_svg().as_bytes())?;
+    crate::write_png(
+        &image::DynamicImage::ImageRgb8(figure.to_image()),
+        &out.join("curves.png"),
+    )
 }

@@ -9,11 +9,13 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use liquids_data::{generate, DatasetConfig, Experiment, Phase, Shard};
-use liquids_nets::training::{latest_checkpoint, train, Task, TrainConfig};
+use liquids_nets::training::{latest_checkpoint, train_observed, Task, TrainConfig};
 use liquids_nets::ModelKind;
 use serde::{Deserialize, Serialize};
 
-use crate::evaluation::read_sequences;
+use crate::evaluation::{
+    read_sequences, write_curves, HeldOutSubset, HELDOUT_FRAMES, HELDOUT_SEQUENCES,
+};
 use crate::grid::{compose_grid, read_selection};
 use crate::metric::{bootstrap, bootstrap_difference, Interval};
 use crate::qualitative::{display_name, QualitativeOptions};
@@ -37,6 +39,10 @@ pub struct ExperimentPreset {
     pub window: usize,
     /// LSTM unroll for detection and for tracking.
     pub unroll: [usize; 2],
+    /// Score each network on a fixed held-out subset every this many iterations while it
+    /// trains (learning curves in `eval/<e>-<net>/curves.png`); `None`: only at the end.
+    #[serde(default)]
+    pub eval_every: Option<usize>,
     /// LSTM batch.
     pub lstm_batch: usize,
     /// Learning rate.
@@ -61,6 +67,7 @@ impl ExperimentPreset {
                 cnn_batch: 32,
                 window: 32,
                 unroll: [32, 160],
+                eval_every: Some(1000),
                 lstm_batch: 5,
                 lr: 1e-4,
             }),
@@ -71,6 +78,7 @@ impl ExperimentPreset {
                 cnn_batch: 4,
                 window: 4,
                 unroll: [6, 6],
+                eval_every: Some(30),
                 lstm_batch: 1,
                 lr: 1e-3,
             }),
@@ -120,6 +128,7 @@ impl ExperimentPreset {
         };
         c.bptt = c.unroll.min(32);
         c.checkpoint_every = (self.iterations / 4).max(1);
+        c.eval_every = self.eval_every;
         // E4 starts from E1's LSTM-CNN.
         if e == Experiment::E4 {
             c.init = Some(out.join("runs/e1-lstm"));
@@ -283,20 +292,48 @@ pub fn run(
                 progress(&format!("training {name}"));
                 let resume =
                     run_dir.join("config.json").exists() && latest_checkpoint(&run_dir).is_ok();
+                let held = match cfg.eval_every {
+                    Some(_) => Some(HeldOutSubset::new(
+                        &dataset,
+                        e,
+                        task,
+                        HELDOUT_SEQUENCES,
+                        HELDOUT_FRAMES,
+                        cfg.loss,
+                    )?),
+                    None => None,
+                };
+                let mut score;
+                let hook: Option<liquids_nets::training::HeldOutFn> = match &held {
+                    Some(h) => {
+                        score = |n: &liquids_nets::Net| h.score_for_training(n);
+                        Some(&mut score)
+                    }
+                    None => None,
+                };
                 if resume {
-                    train(
+                    train_observed(
                         None,
                         &run_dir,
                         true,
                         Some(cfg.iterations),
                         &device,
                         &mut |_| {},
+                        hook,
                     )?;
                 } else {
                     if run_dir.exists() {
                         std::fs::remove_dir_all(&run_dir).map_err(io(&run_dir))?;
                     }
-                    train(Some(&cfg), &run_dir, false, None, &device, &mut |_| {})?;
+                    train_observed(
+                        Some(&cfg),
+                        &run_dir,
+                        false,
+                        None,
+                        &device,
+                        &mut |_| {},
+                        hook,
+                    )?;
                 }
             }
             let train_s = if done { 0.0 } else { t.elapsed().as_secs_f64() };
@@ -330,6 +367,7 @@ pub fn run(
                     (done.summary, done.per_sequence, t.elapsed().as_secs_f64())
                 }
             };
+            write_curves(&run_dir, &eval_dir, &format!("{name}: learning curves"))?;
             let groups: Vec<Accumulator> = per_sequence.iter().map(|(_, a)| a.clone()).collect();
             let ci95 = bootstrap(&groups, BOOTSTRAP_RESAMPLES, 0);
             stages.push((format!("train {name}"), train_s));
@@ -515,6 +553,18 @@ fn report(
             .collect::<Vec<_>>()
             .join(", ")
     );
+    let _ = writeln!(
+        s,
+        "Learning curves (training loss; held-out loss and best F1 at slack 2 on the first {HELDOUT_SEQUENCES} test sequences, {HELDOUT_FRAMES} frames each, every {} iterations):\n",
+        preset
+            .eval_every
+            .map_or("(not scored)".to_string(), |k| k.to_string())
+    );
+    for r in rows {
+        let name = format!("{}-{}", r.experiment, r.model);
+        let _ = writeln!(s, "![{name} learning curves](eval/{name}/curves.png)");
+    }
+    let _ = writeln!(s);
     if !figures.is_empty() {
         let _ = writeln!(
             s,

@@ -74,6 +74,15 @@ pub struct FrameView<'a> {
     pub truth: &'a [bool],
 }
 
+/// How much of the test part an evaluation covers.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Limit {
+    /// Only the first this many test sequences, in id order (`None`: all).
+    pub sequences: Option<usize>,
+    /// Only the first this many frames of each (`None`: all).
+    pub frames: Option<usize>,
+}
+
 /// As [`evaluate_per_sequence`] (reader input and target as `io`), showing every frame in
 /// order to `visit` after scoring it; an error from `visit` stops the evaluation.
 pub fn evaluate_visiting(
@@ -85,9 +94,37 @@ pub fn evaluate_visiting(
     device: &Device,
     visit: &mut dyn FnMut(&FrameView) -> Result<()>,
 ) -> Result<Vec<(String, Accumulator)>> {
+    evaluate_limited(
+        net,
+        root,
+        split,
+        io,
+        slacks,
+        Limit::default(),
+        device,
+        visit,
+    )
+}
+
+/// [`evaluate_visiting`] on the part of the test split that `limit` leaves.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_limited(
+    net: &Net,
+    root: &Path,
+    split: Experiment,
+    io: (Input, Target),
+    slacks: &[f64],
+    limit: Limit,
+    device: &Device,
+    visit: &mut dyn FnMut(&FrameView) -> Result<()>,
+) -> Result<Vec<(String, Accumulator)>> {
     let (input, target) = io;
     let ds = Dataset::open(root)?;
-    let seqs = ds.split(split, Part::Test);
+    let mut seqs = ds.split(split, Part::Test);
+    if let Some(n) = limit.sequences {
+        seqs.sort_by(|a, b| a.id.cmp(&b.id));
+        seqs.truncate(n);
+    }
     if seqs.is_empty() {
         return Err(Error::File {
             path: root.join("dataset.json"),
@@ -118,7 +155,7 @@ pub fn evaluate_visiting(
             Net::MfCnn(m) => Some(MfStream::new(m)),
             _ => None,
         };
-        for k in s.frames.clone() {
+        for k in s.frames.clone().take(limit.frames.unwrap_or(usize::MAX)) {
             let f = load_frame(&dir, k, input, target)?;
             let (w, h) = (f.width as usize, f.height as usize);
             let x = Tensor::<4>::from_data(TensorData::new(f.input, [1, f.channels, h, w]), device);

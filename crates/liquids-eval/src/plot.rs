@@ -325,6 +325,192 @@ pub fn pr_svg(acc: &Accumulator, title: &str) -> String {
     pr_figure(acc, title).to_svg()
 }
 
+/// One panel of [`curves_figure`]: its frame, grid and axis labels; returns the point mapping.
+#[allow(clippy::too_many_arguments)]
+fn panel(
+    f: &mut Figure,
+    (l, t, pw, ph): (f64, f64, f64, f64),
+    x_max: f64,
+    y_max: f64,
+    y_label: &str,
+    x_label: Option<&str>,
+) -> impl Fn(f64, f64) -> [f64; 2] {
+    let (black, grey) = ([0; 3], [0xdd; 3]);
+    for k in 0..=5 {
+        let v = k as f64 / 5.0;
+        let gy = crisp(t + (1.0 - v) * ph);
+        f.line([l, gy], [l + pw, gy], 1.0, grey);
+        f.text(l - 6.0, gy + 4.0, &tick(v * y_max), Anchor::End, black);
+        let gx = crisp(l + v * pw);
+        f.line([gx, t], [gx, t + ph], 1.0, grey);
+        if x_label.is_some() {
+            f.text(gx, t + ph + 18.0, &tick(v * x_max), Anchor::Middle, black);
+        }
+    }
+    f.shapes.push(Shape::Rect {
+        x: crisp(l),
+        y: crisp(t),
+        width: pw,
+        height: ph,
+        fill: None,
+        stroke: Some((black, 1.0)),
+    });
+    f.shapes.push(Shape::Text {
+        x: l - 48.0,
+        y: t + ph / 2.0,
+        text: y_label.into(),
+        anchor: Anchor::Middle,
+        vertical: true,
+        colour: black,
+    });
+    if let Some(xl) = x_label {
+        f.text(l + pw / 2.0, t + ph + 38.0, xl, Anchor::Middle, black);
+    }
+    move |x: f64, y: f64| {
+        [
+            l + (x / x_max).clamp(0.0, 1.0) * pw,
+            t + (1.0 - (y / y_max).clamp(0.0, 1.0)) * ph,
+        ]
+    }
+}
+
+/// A tick label: up to three significant digits.
+fn tick(v: f64) -> String {
+    if v == 0.0 {
+        "0".into()
+    } else if v.abs() >= 100.0 {
+        format!("{v:.0}")
+    } else if v.abs() >= 1.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.2}")
+    }
+}
+
+/// Learning curves of a run: the training loss (each iteration, and its running mean over
+/// a tenth of the run) and the held-out loss on top; the held-out best F1 at slack 2 below;
+/// against iterations.
+pub fn curves_figure(metrics: &[liquids_nets::training::Metric], title: &str) -> Figure {
+    let (w, h, l, r) = (640.0, 480.0, 80.0, 20.0);
+    let pw = w - l - r;
+    let black = [0; 3];
+    let mut f = Figure::new(w as u32, h as u32, [255; 3]);
+    f.text(w / 2.0, 24.0, title, Anchor::Middle, black);
+    let x_max = metrics
+        .iter()
+        .map(|m| m.iteration)
+        .max()
+        .unwrap_or(1)
+        .max(1) as f64;
+    let losses = metrics
+        .iter()
+        .flat_map(|m| [Some(m.loss), m.heldout_loss])
+        .flatten()
+        .filter(|v| v.is_finite());
+    let y_max = (losses.fold(0.0f64, f64::max) * 1.1).max(1e-6);
+    let top = panel(&mut f, (l, 40.0, pw, 180.0), x_max, y_max, "loss", None);
+    let (light, blue, orange, green) = ([0xc6, 0xdb, 0xef], COLOURS[0], COLOURS[1], COLOURS[2]);
+    let raw: Vec<[f64; 2]> = metrics
+        .iter()
+        .map(|m| top(m.iteration as f64, m.loss))
+        .collect();
+    if raw.len() > 1 {
+        f.shapes.push(Shape::Polyline {
+            points: raw,
+            width: 1.0,
+            colour: light,
+        });
+    }
+    let window = (metrics.len() / 10).max(1);
+    let mean: Vec<[f64; 2]> = (0..metrics.len())
+        .map(|i| {
+            let lo = i.saturating_sub(window - 1);
+            let part = &metrics[lo..=i];
+            let m = part.iter().map(|m| m.loss).sum::<f64>() / part.len() as f64;
+            top(metrics[i].iteration as f64, m)
+        })
+        .collect();
+    if mean.len() > 1 {
+        f.shapes.push(Shape::Polyline {
+            points: mean,
+            width: 2.0,
+            colour: blue,
+        });
+    }
+    let held: Vec<[f64; 2]> = metrics
+        .iter()
+        .filter_map(|m| Some(top(m.iteration as f64, m.heldout_loss?)))
+        .collect();
+    if held.len() > 1 {
+        f.shapes.push(Shape::Polyline {
+            points: held.clone(),
+            width: 2.0,
+            colour: orange,
+        });
+    }
+    for p in &held {
+        f.shapes.push(Shape::Rect {
+            x: p[0] - 2.5,
+            y: p[1] - 2.5,
+            width: 5.0,
+            height: 5.0,
+            fill: Some(orange),
+            stroke: None,
+        });
+    }
+    for (k, (name, c)) in [("training (running mean)", blue), ("held-out", orange)]
+        .iter()
+        .enumerate()
+    {
+        let y = 58.0 + 18.0 * k as f64;
+        f.line([w - r - 190.0, y], [w - r - 170.0, y], 3.0, *c);
+        f.text(w - r - 164.0, y + 4.0, name, Anchor::Start, black);
+    }
+    let bottom = panel(
+        &mut f,
+        (l, 250.0, pw, 170.0),
+        x_max,
+        1.0,
+        "held-out F1 (slack 2)",
+        Some("iteration"),
+    );
+    let scored: Vec<&liquids_nets::training::Metric> = metrics
+        .iter()
+        .filter(|m| m.heldout_loss.is_some())
+        .collect();
+    let f1: Vec<[f64; 2]> = scored
+        .iter()
+        .map(|m| bottom(m.iteration as f64, m.heldout_f1.unwrap_or(0.0)))
+        .collect();
+    if f1.len() > 1 {
+        f.shapes.push(Shape::Polyline {
+            points: f1.clone(),
+            width: 2.0,
+            colour: green,
+        });
+    }
+    for p in &f1 {
+        f.shapes.push(Shape::Rect {
+            x: p[0] - 2.5,
+            y: p[1] - 2.5,
+            width: 5.0,
+            height: 5.0,
+            fill: Some(green),
+            stroke: None,
+        });
+    }
+    if scored.is_empty() {
+        f.text(
+            l + pw / 2.0,
+            335.0,
+            "not scored during training (--eval-every)",
+            Anchor::Middle,
+            [0x80; 3],
+        );
+    }
+    f
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -336,6 +522,33 @@ mod tests {
         let prob: Vec<f32> = (0..w * h).map(|i| (i % w) as f32 / w as f32).collect();
         a.add(&prob, &truth, w, h);
         a
+    }
+
+    #[test]
+    fn curves_draw_training_and_held_out_and_say_when_nothing_was_scored() {
+        use liquids_nets::training::Metric;
+        let m = |i: usize, held: bool| Metric {
+            iteration: i,
+            loss: 1.0 / i as f64,
+            its_per_s: 1.0,
+            seconds: i as f64,
+            heldout_loss: held.then_some(0.8 / i as f64),
+            heldout_f1: held.then_some(0.1 * i as f64 / 10.0),
+        };
+        let with: Vec<Metric> = (1..=40).map(|i| m(i, i % 10 == 0)).collect();
+        let svg = curves_figure(&with, "run").to_svg();
+        assert!(
+            svg.contains("held-out F1") && !svg.contains("not scored"),
+            "{svg}"
+        );
+        // Width-2 curves: the running mean, the held-out loss and the held-out F1.
+        assert_eq!(svg.matches(r#"stroke-width="2""#).count(), 3);
+        let without: Vec<Metric> = (1..=40).map(|i| m(i, false)).collect();
+        let svg = curves_figure(&without, "run").to_svg();
+        assert!(svg.contains("not scored"));
+        assert_eq!(svg.matches(r#"stroke-width="2""#).count(), 1);
+        let img = curves_figure(&without, "run").to_image();
+        assert_eq!(img.dimensions(), (640, 480));
     }
 
     #[test]

@@ -101,6 +101,23 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         report.contains("95 % bootstrap interval of the difference"),
         "{report}"
     );
+    // Scored while training at iteration 2 and at the end (3), drawn as learning curves.
+    for r in &rows {
+        let name = format!("{}-{}", r.experiment, r.model);
+        let m = liquids_nets::training::read_metrics(&out.join("runs").join(&name)).unwrap();
+        let scored: Vec<usize> = m
+            .iter()
+            .filter(|m| m.heldout_loss.is_some_and(f64::is_finite))
+            .map(|m| m.iteration)
+            .collect();
+        assert_eq!(scored, [2, 3], "{name}");
+        let png = image::open(out.join("eval").join(&name).join("curves.png")).unwrap();
+        assert_eq!((png.width(), png.height()), (640, 480));
+        assert!(
+            report.contains(&format!("(eval/{name}/curves.png)")),
+            "{report}"
+        );
+    }
     // Tracking has liquid in the test frames: its F1 is defined.
     assert!(rows
         .iter()

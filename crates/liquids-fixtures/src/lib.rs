@@ -65,7 +65,8 @@ pub fn dataset() -> DatasetConfig {
 }
 
 /// The tiny experiment: [`dataset`] lengthened to 1 s of pour and 8 sequences of 8 frames at
-/// 40x32 (all with liquid), two views; 3 training iterations per network.
+/// 40x32 (all with liquid), two views; 3 training iterations per network, scored on the
+/// held-out subset at iteration 2 and at the end.
 pub fn experiment() -> ExperimentPreset {
     let mut d = dataset();
     d.sim_seconds = 1.0;
@@ -82,6 +83,7 @@ pub fn experiment() -> ExperimentPreset {
         cnn_batch: 2,
         window: 2,
         unroll: [3, 3],
+        eval_every: Some(2),
         lstm_batch: 1,
         lr: 1e-3,
     }

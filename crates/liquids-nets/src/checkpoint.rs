@@ -100,7 +100,7 @@ pub fn weights_of(net: &Net) -> Weights {
 
 /// The parameter names and shapes a network of `cfg` has.
 pub fn expected_shapes(cfg: &NetConfig) -> BTreeMap<String, Vec<usize>> {
-    let net = cfg.init(&burn::tensor::Device::flex());
+    let net = crate::training::init_locked(cfg, &burn::tensor::Device::flex(), None);
     weights_of(&net)
         .into_iter()
         .map(|(k, v)| (k, v.shape))
@@ -244,5 +244,5 @@ pub fn load(
             )));
         }
     }
-    load_weights(cfg.init(device), &w, path)
+    load_weights(crate::training::init_locked(&cfg, device, None), &w, path)
 }

@@ -411,6 +411,16 @@ pub enum Net {
 }
 
 impl Net {
+    /// The same network in evaluation mode, its tensors off the autodiff graph.
+    pub fn valid(&self) -> Net {
+        use burn::module::Module;
+        match self {
+            Net::Cnn(m) => Net::Cnn(m.valid()),
+            Net::MfCnn(m) => Net::MfCnn(m.valid()),
+            Net::Lstm(m) => Net::Lstm(m.valid()),
+        }
+    }
+
     /// Which network this is.
     pub fn kind(&self) -> ModelKind {
         match self {

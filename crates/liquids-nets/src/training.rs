@@ -8,7 +8,8 @@
 //!
 //! ```text
 //! RUN_DIR/config.json                     the resolved TrainConfig (seed included)
-//! RUN_DIR/metrics.jsonl                   {"iteration", "loss", "its_per_s", "seconds"} per iteration
+//! RUN_DIR/metrics.jsonl                   {"iteration", "loss", "its_per_s", "seconds"} per iteration,
+//!                                          and "heldout_loss", "heldout_f1" where it was scored
 //! RUN_DIR/checkpoints/NNNNNNNN/           model.bpk, optimizer.bpk, state.json, weights.safetensors
 //! RUN_DIR/latest.json                     {"checkpoint": "checkpoints/NNNNNNNN"}
 //! ```
@@ -79,6 +80,11 @@ pub struct TrainConfig {
     pub checkpoint_every: usize,
     /// Decoding threads.
     pub workers: usize,
+    /// Score the network on a fixed subset of the split's test part every this many
+    /// iterations (and at the end), into `metrics.jsonl` (`heldout_loss`, `heldout_f1`); the
+    /// scoring itself is the caller's ([`train_observed`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_every: Option<usize>,
 }
 
 impl TrainConfig {
@@ -112,6 +118,7 @@ impl TrainConfig {
             seed: 0,
             checkpoint_every: 500,
             workers: 2,
+            eval_every: None,
         }
     }
 
@@ -138,6 +145,9 @@ impl TrainConfig {
                 return Err(Error::Config(format!("{name} must be at least 1")));
             }
         }
+        if self.eval_every == Some(0) {
+            return Err(Error::Config("eval_every must be at least 1".into()));
+        }
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return Err(Error::Config(format!("lr = {}: must be positive", self.lr)));
         }
@@ -156,6 +166,23 @@ pub struct TrainState {
     pub loss: f64,
 }
 
+/// Held while a run seeds burn's process-wide generator and draws its initial weights, and
+/// while anything else draws from it (a network built only to be overwritten by loaded
+/// weights), so no draw lands between a run's seeding and its weights.
+pub(crate) static INIT_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// A network of `cfg` on `device`, its weights drawn from burn's generator (seeded with
+/// `seed` first, if given) under [`INIT_LOCK`]. burn's generator is one per process, so two
+/// runs in one process (tests run in parallel) would otherwise interleave their draws and get
+/// weights that depend on timing.
+pub(crate) fn init_locked(cfg: &NetConfig, device: &Device, seed: Option<u64>) -> Net {
+    let _held = INIT_LOCK.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some(s) = seed {
+        device.seed(s);
+    }
+    cfg.init(device)
+}
+
 /// One line of `metrics.jsonl`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Metric {
@@ -167,6 +194,44 @@ pub struct Metric {
     pub its_per_s: f64,
     /// Seconds since this process started training.
     pub seconds: f64,
+    /// Loss on the held-out subset, at the iterations it was scored.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heldout_loss: Option<f64>,
+    /// Best F1 at slack 2 on the held-out subset (`None` there: undefined, or not scored).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heldout_f1: Option<f64>,
+}
+
+/// A score on held-out data, from a [`HeldOutFn`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HeldOut {
+    /// The weighted loss (as training's).
+    pub loss: f64,
+    /// Best F1 at slack 2 (`None`: undefined).
+    pub f1: Option<f64>,
+}
+
+/// Scores a network (in evaluation mode) on held-out data.
+pub type HeldOutFn<'a> = &'a mut dyn FnMut(&Net) -> Result<HeldOut>;
+
+/// The lines of `run/metrics.jsonl` (an empty list when there is none yet).
+pub fn read_metrics(run: &Path) -> Result<Vec<Metric>> {
+    let path = run.join("metrics.jsonl");
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(io_err(&path)(e)),
+    };
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .enumerate()
+        .map(|(k, l)| {
+            serde_json::from_str(l).map_err(|e| Error::Format {
+                path: path.clone(),
+                what: format!("line {}: {e}", k + 1),
+            })
+        })
+        .collect()
 }
 
 /// Progress of training.
@@ -471,7 +536,7 @@ fn load_checkpoint(
     let bytes = std::fs::read(&mp).map_err(io_err(&mp))?;
     let rec = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes))
         .map_err(|e| fmt(&mp, format!("{e:?}")))?;
-    let net = cfg.net.init(device).load_record(rec);
+    let net = init_locked(&cfg.net, device, None).load_record(rec);
     let op = dir.join("optimizer.bpk");
     let bytes = std::fs::read(&op).map_err(io_err(&op))?;
     let optim = adam()
@@ -500,6 +565,20 @@ pub fn train(
     iterations: Option<usize>,
     device: &Device,
     progress: ProgressFn,
+) -> Result<TrainState> {
+    train_observed(cfg, run, resume, iterations, device, progress, None)
+}
+
+/// [`train`], scoring the network with `heldout` every `eval_every` iterations of the
+/// configuration (and at the last), the scores logged in `metrics.jsonl`.
+pub fn train_observed(
+    cfg: Option<&TrainConfig>,
+    run: &Path,
+    resume: bool,
+    iterations: Option<usize>,
+    device: &Device,
+    progress: ProgressFn,
+    mut heldout: Option<HeldOutFn>,
 ) -> Result<TrainState> {
     let device = device.clone().autodiff();
     let cfg_path = run.join("config.json");
@@ -530,8 +609,7 @@ pub fn train(
     let (mut net, mut optim, mut state) = if resume {
         load_checkpoint(&latest_checkpoint(run)?, &cfg, &device)?
     } else {
-        device.seed(cfg.seed);
-        let mut net = cfg.net.init(&device);
+        let mut net = init_locked(&cfg.net, &device, Some(cfg.seed));
         if let Some(init) = &cfg.init {
             let (w, file) = init_weights(init)?;
             net = init_from(net, &w, &file)?.0;
@@ -606,12 +684,20 @@ pub fn train(
         state.iteration += 1;
         state.items += cfg.batch as u64;
         state.loss = loss;
+        let scored = match (cfg.eval_every, heldout.as_mut()) {
+            (Some(k), Some(f)) if state.iteration % k == 0 || state.iteration == cfg.iterations => {
+                Some(f(&net.valid())?)
+            }
+            _ => None,
+        };
         let secs = started.elapsed().as_secs_f64();
         let m = Metric {
             iteration: state.iteration,
             loss,
             its_per_s: (state.iteration - first) as f64 / secs.max(1e-9),
             seconds: secs,
+            heldout_loss: scored.map(|h| h.loss),
+            heldout_f1: scored.and_then(|h| h.f1),
         };
         writeln!(log, "{}", serde_json::to_string(&m).unwrap_or_default())
             .map_err(io_err(&metrics_path))?;

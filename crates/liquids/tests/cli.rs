@@ -530,6 +530,27 @@ fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
         assert!(o.status.success(), "{}", stderr(&o));
         std::fs::read(out.join("checkpoints/00000002/weights.safetensors")).unwrap()
     };
+    // Scoring while training needs held-out sequences: this dataset has only a training one.
+    let o = liquids(
+        &[
+            "train",
+            "--dataset",
+            ds.to_str().unwrap(),
+            "--iterations",
+            "2",
+            "--eval-every",
+            "1",
+            "--out",
+            d.path().join("scored").to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(
+        !o.status.success() && stderr(&o).contains("split e1 has no test sequences"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!d.path().join("scored").exists());
     let run = d.path().join("run");
     let weights = train(&run, None);
     // The CPU kernels give the same weights whatever the thread count.

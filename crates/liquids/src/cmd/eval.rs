@@ -142,6 +142,18 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
             ckpt.display(),
             done.per_sequence.len()
         );
+        if let Some(run) = &a.run {
+            liquids_eval::evaluation::write_curves(
+                run,
+                &a.out,
+                &format!("{}: learning curves", run.display()),
+            )
+            .with_context(|| format!("drawing {}/metrics.jsonl", run.display()))?;
+            println!(
+                "  learning curves -> {}",
+                a.out.join("curves.png").display()
+            );
+        }
         for v in &done.shown.videos {
             println!("  video {}", v.path().display());
         }

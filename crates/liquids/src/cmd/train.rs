@@ -5,7 +5,8 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use liquids_data::Experiment;
-use liquids_nets::training::{train, Task, TrainConfig};
+use liquids_eval::evaluation::HeldOutSubset;
+use liquids_nets::training::{train_observed, Task, TrainConfig};
 use liquids_nets::ModelKind;
 
 use crate::names::names;
@@ -56,6 +57,17 @@ pub struct Args {
     /// Checkpoint every N iterations.
     #[arg(long, default_value_t = 500)]
     checkpoint_every: usize,
+    /// Score the network on a fixed subset of the split's test part every K iterations (and
+    /// at the end): held-out loss and best F1 at slack 2 in metrics.jsonl, drawn by `liquids
+    /// eval --run` as curves.png.
+    #[arg(long, value_name = "K")]
+    eval_every: Option<usize>,
+    /// Test sequences in the held-out subset (the first, in id order).
+    #[arg(long, default_value_t = liquids_eval::evaluation::HELDOUT_SEQUENCES, value_name = "N")]
+    eval_sequences: usize,
+    /// Frames of each held-out sequence scored (from its first).
+    #[arg(long, default_value_t = liquids_eval::evaluation::HELDOUT_FRAMES, value_name = "N")]
+    eval_frames: usize,
     /// Device: flex (CPU), or cuda / wgpu when built with those features.
     #[arg(long, default_value = "flex")]
     device: String,
@@ -91,7 +103,31 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
     pb.set_prefix("train");
     let mut progress = |m: &liquids_nets::training::Metric| {
         pb.set_position(m.iteration as u64);
-        pb.set_message(format!("loss {:.4}  {:.2} it/s", m.loss, m.its_per_s));
+        match (m.heldout_loss, m.heldout_f1) {
+            (Some(l), f1) => pb.set_message(format!(
+                "loss {:.4}  held-out loss {l:.4}, F1 {}  {:.2} it/s",
+                m.loss,
+                f1.map_or("undefined".into(), |f| format!("{f:.3}")),
+                m.its_per_s
+            )),
+            _ => pb.set_message(format!("loss {:.4}  {:.2} it/s", m.loss, m.its_per_s)),
+        }
+    };
+    // The held-out subset of a run that scores itself while it trains.
+    let subset = |cfg: &TrainConfig| -> Result<Option<HeldOutSubset>> {
+        if cfg.eval_every.is_none() {
+            return Ok(None);
+        }
+        HeldOutSubset::new(
+            &cfg.dataset,
+            cfg.split,
+            cfg.task,
+            a.eval_sequences,
+            a.eval_frames,
+            cfg.loss,
+        )
+        .map(Some)
+        .context("--eval-every")
     };
     let (run, state) = if let Some(run) = &a.resume {
         let cfg: TrainConfig = serde_json::from_str(
@@ -100,7 +136,16 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         )
         .with_context(|| format!("{}/config.json", run.display()))?;
         pb.set_length(a.iterations.unwrap_or(cfg.iterations) as u64);
-        let s = train(None, run, true, a.iterations, &dev, &mut progress)
+        let held = subset(&cfg)?;
+        let mut score;
+        let hook: Option<liquids_nets::training::HeldOutFn> = match &held {
+            Some(h) => {
+                score = |n: &liquids_nets::Net| h.score_for_training(n);
+                Some(&mut score)
+            }
+            None => None,
+        };
+        let s = train_observed(None, run, true, a.iterations, &dev, &mut progress, hook)
             .with_context(|| format!("resuming {}", run.display()))?;
         (run.clone(), s)
     } else {
@@ -134,8 +179,18 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         if let Some(v) = a.lr {
             cfg.lr = v;
         }
+        cfg.eval_every = a.eval_every;
         pb.set_length(cfg.iterations as u64);
-        let s = train(Some(&cfg), out, false, None, &dev, &mut progress)
+        let held = subset(&cfg)?;
+        let mut score;
+        let hook: Option<liquids_nets::training::HeldOutFn> = match &held {
+            Some(h) => {
+                score = |n: &liquids_nets::Net| h.score_for_training(n);
+                Some(&mut score)
+            }
+            None => None,
+        };
+        let s = train_observed(Some(&cfg), out, false, None, &dev, &mut progress, hook)
             .with_context(|| format!("training into {}", out.display()))?;
         (out.clone(), s)
     };
