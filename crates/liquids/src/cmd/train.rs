@@ -51,6 +51,9 @@ pub struct Args {
     /// Adam learning rate.
     #[arg(long)]
     lr: Option<f64>,
+    /// Loss weights of liquid and other pixels, POSITIVE,NEGATIVE (the paper's 1.0,0.1).
+    #[arg(long, value_name = "POS,NEG", value_parser = parse_weights)]
+    loss_weights: Option<liquids_nets::loss::LossWeights>,
     /// Seed of weights, data order and crops.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -77,6 +80,26 @@ pub struct Args {
     /// The run directory.
     #[arg(long)]
     out: Option<PathBuf>,
+}
+
+/// `POS,NEG`: two finite, non-negative weights, not both 0.
+fn parse_weights(s: &str) -> std::result::Result<liquids_nets::loss::LossWeights, String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    let [p, n] = parts.as_slice() else {
+        return Err(format!("{s:?}: expected POSITIVE,NEGATIVE, e.g. 1.0,0.1"));
+    };
+    let num = |t: &str| {
+        t.trim()
+            .parse::<f32>()
+            .ok()
+            .filter(|v| v.is_finite() && *v >= 0.0)
+            .ok_or_else(|| format!("{t:?}: a weight must be a non-negative number"))
+    };
+    let (positive, negative) = (num(p)?, num(n)?);
+    if positive + negative == 0.0 {
+        return Err("the weights cannot both be 0".into());
+    }
+    Ok(liquids_nets::loss::LossWeights { positive, negative })
 }
 
 /// The device named on the command line.
@@ -179,6 +202,9 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         if let Some(v) = a.lr {
             cfg.lr = v;
         }
+        if let Some(w) = a.loss_weights {
+            cfg.loss = w;
+        }
         cfg.eval_every = a.eval_every;
         pb.set_length(cfg.iterations as u64);
         let held = subset(&cfg)?;
@@ -203,4 +229,19 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         liquids_nets::training::latest_checkpoint(&run)?.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn loss_weights_take_two_non_negative_numbers() {
+        let w = parse_weights("1.0, 0.25").unwrap();
+        assert_eq!((w.positive, w.negative), (1.0, 0.25));
+        assert!(parse_weights("1.0").unwrap_err().contains("POSITIVE,NEGATIVE"));
+        assert!(parse_weights("1,-1").unwrap_err().contains("non-negative"));
+        assert!(parse_weights("0,0").unwrap_err().contains("both be 0"));
+        assert!(parse_weights("nan,1").is_err());
+    }
 }

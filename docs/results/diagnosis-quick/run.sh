@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# A/B diagnosis of E1 detection on the quick dataset (issue 15, item 1): which training
+# factors move held-out F1. One factor changed at a time against the quick preset's CNN
+# (batch 4, lr 1e-3, 120 iterations, loss weights 1.0/0.1, full frames). Each run is scored
+# on the whole E1 test split (liquids eval) and, while it trains, on the fixed held-out
+# subset every 60 iterations (curves.png).
+# Usage: run.sh BIN DATASET OUT      (DATASET: out/quick/dataset of `experiment all --preset quick`)
+set -euo pipefail
+L="$1"; D="$2"; O="$3"; mkdir -p "$O"
+base=(--model cnn --task detection --dataset "$D" --split e1 --eval-every 60 --checkpoint-every 120)
+q=(--batch 4 --lr 1e-3)   # the quick preset's
+run() {
+  local name="$1"; shift
+  local t0=$(date +%s.%N)
+  if [ ! -f "$O/$name/run/config.json" ]; then
+    "$L" --quiet train "${base[@]}" "$@" --out "$O/$name/run" > "$O/$name.train.log" 2>&1
+  fi
+  "$L" --quiet eval --run "$O/$name/run" --dataset "$D" --split e1 --task detection --videos 0 --bootstrap 1000 --out "$O/$name/eval" > "$O/$name.eval.log" 2>&1
+  local t1=$(date +%s.%N)
+  python3 - "$O/$name" "$(echo "$t1 - $t0" | bc)" <<'PY'
+import json, sys
+d, secs = sys.argv[1], float(sys.argv[2])
+s = json.load(open(f"{d}/eval/summary.json"))
+b = json.load(open(f"{d}/eval/bootstrap.json"))
+f1 = {x["slack"]: x["best_f1"] for x in s["slacks"]}
+ci = {x["slack"]: x["best_f1"] for x in b}
+half = {x["slack"]: (x["precision_at_half"], x["recall_at_half"]) for x in s["slacks"]}
+seqs = json.load(open(f"{d}/eval/sequences.json"))
+print(json.dumps({"run": d.split("/")[-1], "f1_slack2": f1[2.0], "ci95": ci[2.0],
+                  "p_r_at_half": half[2.0], "test_sequences": len(seqs), "seconds": round(secs, 1)}))
+PY
+}
+run baseline    --iterations 120 "${q[@]}"
+run iters480    --iterations 480 "${q[@]}"
+run lr1e-4      --iterations 120 --batch 4 --lr 1e-4
+run lr3e-3      --iterations 120 --batch 4 --lr 3e-3
+run loss1to1    --iterations 120 "${q[@]}" --loss-weights 1.0,1.0
+run loss1to03   --iterations 120 "${q[@]}" --loss-weights 1.0,0.3
+run batch16     --iterations 120 --batch 16 --lr 1e-3
+# The paper's recipe: crop pre-training (160x160 crops around liquid; at 160x120 a crop is
+# the frame padded), then full frames from the crop weights.
+run crops120    --iterations 120 "${q[@]}" --crops
+run crops-then-full --iterations 120 "${q[@]}" --init "$O/crops120/run"
