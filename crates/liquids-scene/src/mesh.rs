@@ -68,6 +68,90 @@ impl TriMesh {
     }
 }
 
+/// One connected piece of a mesh (triangles sharing vertices) and its Euler characteristic.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Piece {
+    /// Vertices used by the piece.
+    pub vertices: usize,
+    /// Distinct edges.
+    pub edges: usize,
+    /// Triangles.
+    pub faces: usize,
+    /// Edges used by one triangle only (0 for a closed piece).
+    pub boundary_edges: usize,
+}
+
+impl Piece {
+    /// `V - E + F`.
+    pub fn euler(&self) -> i64 {
+        self.vertices as i64 - self.edges as i64 + self.faces as i64
+    }
+
+    /// The genus `(2 - chi) / 2` of a closed orientable piece (the number of tunnels through
+    /// it); `None` when the piece has a boundary.
+    pub fn genus(&self) -> Option<i64> {
+        (self.boundary_edges == 0).then(|| (2 - self.euler()) / 2)
+    }
+}
+
+impl TriMesh {
+    /// The connected pieces, largest first (by triangles, ties by vertices).
+    pub fn pieces(&self) -> Vec<Piece> {
+        let n = self.positions.len();
+        let mut parent: Vec<u32> = (0..n as u32).collect();
+        fn find(p: &mut [u32], mut x: u32) -> u32 {
+            while p[x as usize] != x {
+                p[x as usize] = p[p[x as usize] as usize];
+                x = p[x as usize];
+            }
+            x
+        }
+        for t in &self.triangles {
+            for k in 1..3 {
+                let (a, b) = (find(&mut parent, t[0]), find(&mut parent, t[k]));
+                if a != b {
+                    parent[a.max(b) as usize] = a.min(b);
+                }
+            }
+        }
+        let mut edges: HashMap<(u32, u32), u32> = HashMap::new();
+        for t in &self.triangles {
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                *edges.entry((a.min(b), a.max(b))).or_insert(0) += 1;
+            }
+        }
+        let mut by_root: HashMap<u32, Piece> = HashMap::new();
+        let empty = Piece {
+            vertices: 0,
+            edges: 0,
+            faces: 0,
+            boundary_edges: 0,
+        };
+        let mut used = vec![false; n];
+        for t in &self.triangles {
+            let r = find(&mut parent, t[0]);
+            by_root.entry(r).or_insert(empty).faces += 1;
+            for &v in t {
+                if !used[v as usize] {
+                    used[v as usize] = true;
+                    by_root.entry(r).or_insert(empty).vertices += 1;
+                }
+            }
+        }
+        for (&(a, _), &count) in &edges {
+            let e = by_root.entry(find(&mut parent, a)).or_insert(empty);
+            e.edges += 1;
+            if count == 1 {
+                e.boundary_edges += 1;
+            }
+        }
+        let mut v: Vec<Piece> = by_root.into_values().collect();
+        v.sort_by(|a, b| b.faces.cmp(&a.faces).then(b.vertices.cmp(&a.vertices)));
+        v
+    }
+}
+
 /// Traces the outline of the profile in the half-plane `r >= 0` as one polyline from the axis
 /// (bottom) round to the axis (top), or a closed loop if the solid does not touch the axis.
 fn outline(profile: &Profile, cell: f32) -> Vec<Vec2> {
@@ -377,6 +461,41 @@ impl Table {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An octahedron (a sphere: genus 0) and a torus of 4 x 4 quads (genus 1), in one mesh.
+    #[test]
+    fn pieces_count_components_and_their_genus() {
+        let mut m = TriMesh::default();
+        let o = [Vec3::X, -Vec3::X, Vec3::Y, -Vec3::Y, Vec3::Z, -Vec3::Z];
+        m.positions.extend(o);
+        for (a, b) in [(0, 2), (2, 1), (1, 3), (3, 0)] {
+            m.triangles.push([a, b, 4]);
+            m.triangles.push([b, a, 5]);
+        }
+        let base = m.positions.len() as u32;
+        let n = 4u32;
+        for i in 0..n {
+            for j in 0..n {
+                let (u, v) = (i as f32, j as f32);
+                m.positions.push(Vec3::new(u, v, 10.0));
+                let id = |i: u32, j: u32| base + (i % n) * n + (j % n);
+                let (a, b, c, d) = (id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j + 1));
+                m.triangles.push([a, b, c]);
+                m.triangles.push([a, c, d]);
+            }
+        }
+        m.normals = vec![Vec3::Z; m.positions.len()];
+        let p = m.pieces();
+        assert_eq!(p.len(), 2);
+        assert_eq!((p[0].faces, p[0].euler(), p[0].genus()), (32, 0, Some(1)));
+        assert_eq!((p[1].faces, p[1].euler(), p[1].genus()), (8, 2, Some(0)));
+        // An open piece (one triangle) has no genus.
+        let mut open = TriMesh::default();
+        open.positions = vec![Vec3::ZERO, Vec3::X, Vec3::Y];
+        open.triangles = vec![[0, 1, 2]];
+        assert_eq!(open.pieces()[0].genus(), None);
+        assert_eq!(open.pieces()[0].boundary_edges, 3);
+    }
     use crate::container::ContainerKind;
     use crate::sdf::Sdf;
 

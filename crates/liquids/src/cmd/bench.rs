@@ -31,6 +31,16 @@ enum Command {
         #[arg(long, default_value = "flex")]
         device: String,
     },
+    /// The liquid surface's topology at some frames of a simulation: connected pieces and
+    /// genus (Euler characteristic V - E + F per piece, from the mesh the renderer traces and
+    /// `--export-scene` writes), and its volume against the particles'.
+    Topology {
+        /// The simulation directory.
+        sim: PathBuf,
+        /// Frames, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "110,130,150")]
+        frames: Vec<usize>,
+    },
     /// Frames per second the training readers deliver from a dataset.
     Read {
         /// The dataset directory.
@@ -42,6 +52,62 @@ enum Command {
         #[arg(long, default_value_t = 200)]
         items: usize,
     },
+}
+
+/// `liquids bench topology`.
+fn topology(sim: &std::path::Path, frames: &[usize]) -> Result<()> {
+    let meta = liquids_sim::sim_dir::read_meta(sim)
+        .with_context(|| format!("reading {}", sim.display()))?;
+    let path = sim.join(&meta.files.particles);
+    let mut reader = liquids_sim::FramesReader::open(&path)
+        .with_context(|| format!("reading {}", path.display()))?;
+    let spacing = meta.config.solver.spacing;
+    let cfg = liquids_render::SurfaceConfig::default();
+    println!(
+        "{} ({} particles of {:.1} mm; surface: support {} r, cells {} r, iso {})",
+        meta.id,
+        reader.particles(),
+        1e3 * spacing,
+        cfg.support,
+        cfg.cube_size,
+        cfg.iso
+    );
+    println!("frame  pieces  genus  open  triangles  mesh/particle volume  ms");
+    let (mut pieces, mut genera) = (Vec::new(), Vec::new());
+    for &k in frames {
+        let f = reader
+            .frame(k)
+            .with_context(|| format!("frame {k} of {}", path.display()))?;
+        let t = Instant::now();
+        let mesh = liquids_render::surface::reconstruct(&f.positions, spacing, &cfg)
+            .with_context(|| format!("surface of frame {k}"))?;
+        let ms = t.elapsed().as_secs_f64() * 1e3;
+        let p = mesh.pieces();
+        let genus: i64 = p.iter().filter_map(|x| x.genus()).sum();
+        let open = p.iter().filter(|x| x.genus().is_none()).count();
+        let particles = f.positions.len() as f64 * (spacing as f64).powi(3);
+        println!(
+            "{k:5}  {:6}  {genus:5}  {open:4}  {:9}  {:20.3}  {ms:.0}",
+            p.len(),
+            mesh.triangles.len(),
+            mesh.volume() / particles
+        );
+        pieces.push(p.len());
+        genera.push(genus);
+    }
+    let median = |v: &mut Vec<i64>| {
+        v.sort_unstable();
+        v[v.len() / 2]
+    };
+    if !frames.is_empty() {
+        let mut p: Vec<i64> = pieces.iter().map(|&x| x as i64).collect();
+        println!(
+            "median over the frames: {} pieces, genus {}",
+            median(&mut p),
+            median(&mut genera)
+        );
+    }
+    Ok(())
 }
 
 fn median_ms(warm: usize, reps: usize, mut f: impl FnMut()) -> f64 {
@@ -189,6 +255,7 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
             );
             Ok(())
         }
+        Command::Topology { sim, frames } => topology(&sim, &frames),
         Command::Read {
             dataset,
             workers,

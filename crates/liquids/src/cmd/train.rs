@@ -239,7 +239,9 @@ mod tests {
     fn loss_weights_take_two_non_negative_numbers() {
         let w = parse_weights("1.0, 0.25").unwrap();
         assert_eq!((w.positive, w.negative), (1.0, 0.25));
-        assert!(parse_weights("1.0").unwrap_err().contains("POSITIVE,NEGATIVE"));
+        assert!(parse_weights("1.0")
+            .unwrap_err()
+            .contains("POSITIVE,NEGATIVE"));
         assert!(parse_weights("1,-1").unwrap_err().contains("non-negative"));
         assert!(parse_weights("0,0").unwrap_err().contains("both be 0"));
         assert!(parse_weights("nan,1").is_err());
