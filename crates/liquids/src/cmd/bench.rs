@@ -40,6 +40,15 @@ enum Command {
         /// Frames, comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "110,130,150")]
         frames: Vec<usize>,
+        /// Kernel support, in particle radii (the renderer's default 4).
+        #[arg(long)]
+        support: Option<f32>,
+        /// Marching-cubes cell, in particle radii (1).
+        #[arg(long)]
+        cube_size: Option<f32>,
+        /// Iso-surface threshold, a fraction of the rest density (0.6).
+        #[arg(long)]
+        iso: Option<f32>,
     },
     /// Frames per second the training readers deliver from a dataset.
     Read {
@@ -55,14 +64,17 @@ enum Command {
 }
 
 /// `liquids bench topology`.
-fn topology(sim: &std::path::Path, frames: &[usize]) -> Result<()> {
+fn topology(
+    sim: &std::path::Path,
+    frames: &[usize],
+    cfg: &liquids_render::SurfaceConfig,
+) -> Result<()> {
     let meta = liquids_sim::sim_dir::read_meta(sim)
         .with_context(|| format!("reading {}", sim.display()))?;
     let path = sim.join(&meta.files.particles);
     let mut reader = liquids_sim::FramesReader::open(&path)
         .with_context(|| format!("reading {}", path.display()))?;
     let spacing = meta.config.solver.spacing;
-    let cfg = liquids_render::SurfaceConfig::default();
     println!(
         "{} ({} particles of {:.1} mm; surface: support {} r, cells {} r, iso {})",
         meta.id,
@@ -79,7 +91,7 @@ fn topology(sim: &std::path::Path, frames: &[usize]) -> Result<()> {
             .frame(k)
             .with_context(|| format!("frame {k} of {}", path.display()))?;
         let t = Instant::now();
-        let mesh = liquids_render::surface::reconstruct(&f.positions, spacing, &cfg)
+        let mesh = liquids_render::surface::reconstruct(&f.positions, spacing, cfg)
             .with_context(|| format!("surface of frame {k}"))?;
         let ms = t.elapsed().as_secs_f64() * 1e3;
         let p = mesh.pieces();
@@ -255,7 +267,20 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
             );
             Ok(())
         }
-        Command::Topology { sim, frames } => topology(&sim, &frames),
+        Command::Topology {
+            sim,
+            frames,
+            support,
+            cube_size,
+            iso,
+        } => {
+            let mut cfg = liquids_render::SurfaceConfig::default();
+            cfg.support = support.unwrap_or(cfg.support);
+            cfg.cube_size = cube_size.unwrap_or(cfg.cube_size);
+            cfg.iso = iso.unwrap_or(cfg.iso);
+            cfg.validate().context("surface settings")?;
+            topology(&sim, &frames, &cfg)
+        }
         Command::Read {
             dataset,
             workers,
