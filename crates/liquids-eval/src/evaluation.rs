@@ -197,6 +197,14 @@ impl HeldOutSubset {
         })
     }
 
+    /// The hook [`liquids_nets::training::train_observed`] takes: [`HeldOutSubset::score`]
+    /// with its error as the training crate's.
+    pub fn hook(
+        &self,
+    ) -> impl FnMut(&Net) -> liquids_nets::Result<liquids_nets::training::HeldOut> + '_ {
+        move |n| self.score_for_training(n)
+    }
+
     /// [`HeldOutSubset::score`] with its error as the training crate's.
     pub fn score_for_training(
         &self,

@@ -303,14 +303,10 @@ pub fn run(
                     )?),
                     None => None,
                 };
-                let mut score;
-                let hook: Option<liquids_nets::training::HeldOutFn> = match &held {
-                    Some(h) => {
-                        score = |n: &liquids_nets::Net| h.score_for_training(n);
-                        Some(&mut score)
-                    }
-                    None => None,
-                };
+                let mut score = held.as_ref().map(HeldOutSubset::hook);
+                let hook = score
+                    .as_mut()
+                    .map(|f| f as liquids_nets::training::HeldOutFn);
                 if resume {
                     train_observed(
                         None,

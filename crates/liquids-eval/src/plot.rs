@@ -374,6 +374,20 @@ fn panel(
     }
 }
 
+/// A 5-pixel square at each point.
+fn markers(f: &mut Figure, points: &[[f64; 2]], colour: Colour) {
+    for p in points {
+        f.shapes.push(Shape::Rect {
+            x: p[0] - 2.5,
+            y: p[1] - 2.5,
+            width: 5.0,
+            height: 5.0,
+            fill: Some(colour),
+            stroke: None,
+        });
+    }
+}
+
 /// A tick label: up to three significant digits.
 fn tick(v: f64) -> String {
     if v == 0.0 {
@@ -448,16 +462,7 @@ pub fn curves_figure(metrics: &[liquids_nets::training::Metric], title: &str) ->
             colour: orange,
         });
     }
-    for p in &held {
-        f.shapes.push(Shape::Rect {
-            x: p[0] - 2.5,
-            y: p[1] - 2.5,
-            width: 5.0,
-            height: 5.0,
-            fill: Some(orange),
-            stroke: None,
-        });
-    }
+    markers(&mut f, &held, orange);
     for (k, (name, c)) in [("training (running mean)", blue), ("held-out", orange)]
         .iter()
         .enumerate()
@@ -489,16 +494,7 @@ pub fn curves_figure(metrics: &[liquids_nets::training::Metric], title: &str) ->
             colour: green,
         });
     }
-    for p in &f1 {
-        f.shapes.push(Shape::Rect {
-            x: p[0] - 2.5,
-            y: p[1] - 2.5,
-            width: 5.0,
-            height: 5.0,
-            fill: Some(green),
-            stroke: None,
-        });
-    }
+    markers(&mut f, &f1, green);
     if scored.is_empty() {
         f.text(
             l + pw / 2.0,

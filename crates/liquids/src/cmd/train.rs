@@ -160,14 +160,10 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         .with_context(|| format!("{}/config.json", run.display()))?;
         pb.set_length(a.iterations.unwrap_or(cfg.iterations) as u64);
         let held = subset(&cfg)?;
-        let mut score;
-        let hook: Option<liquids_nets::training::HeldOutFn> = match &held {
-            Some(h) => {
-                score = |n: &liquids_nets::Net| h.score_for_training(n);
-                Some(&mut score)
-            }
-            None => None,
-        };
+        let mut score = held.as_ref().map(HeldOutSubset::hook);
+        let hook = score
+            .as_mut()
+            .map(|f| f as liquids_nets::training::HeldOutFn);
         let s = train_observed(None, run, true, a.iterations, &dev, &mut progress, hook)
             .with_context(|| format!("resuming {}", run.display()))?;
         (run.clone(), s)
@@ -208,14 +204,10 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         cfg.eval_every = a.eval_every;
         pb.set_length(cfg.iterations as u64);
         let held = subset(&cfg)?;
-        let mut score;
-        let hook: Option<liquids_nets::training::HeldOutFn> = match &held {
-            Some(h) => {
-                score = |n: &liquids_nets::Net| h.score_for_training(n);
-                Some(&mut score)
-            }
-            None => None,
-        };
+        let mut score = held.as_ref().map(HeldOutSubset::hook);
+        let hook = score
+            .as_mut()
+            .map(|f| f as liquids_nets::training::HeldOutFn);
         let s = train_observed(Some(&cfg), out, false, None, &dev, &mut progress, hook)
             .with_context(|| format!("training into {}", out.display()))?;
         (out.clone(), s)
