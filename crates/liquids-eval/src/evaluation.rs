@@ -111,7 +111,8 @@ pub fn evaluate_into(
 }
 
 /// The fixed held-out subset a run is scored on while it trains (`--eval-every`): the first
-/// `sequences` test sequences of the split, in id order, each from its first frame.
+/// `sequences` test sequences of the split, in id order, `frames` frames of each from the
+/// middle of the sequence.
 #[derive(Clone, Debug)]
 pub struct HeldOutSubset {
     dataset: std::path::PathBuf,
@@ -124,7 +125,7 @@ pub struct HeldOutSubset {
 /// Test sequences scored during training by default.
 pub const HELDOUT_SEQUENCES: usize = 2;
 
-/// Frames of each scored by default.
+/// Frames of each scored by default (consecutive, centred).
 pub const HELDOUT_FRAMES: usize = 16;
 
 impl HeldOutSubset {

@@ -186,6 +186,8 @@ pub struct ResultRow {
     pub average_precision: BTreeMap<String, Option<f64>>,
     /// 95 % bootstrap interval of the best F1, per slack.
     pub best_f1_ci95: BTreeMap<String, Option<[f64; 2]>>,
+    /// Each test sequence's own best F1, per slack (which sequences the network misses).
+    pub per_sequence_best_f1: BTreeMap<String, BTreeMap<String, Option<f64>>>,
     /// Test sequences.
     pub test_sequences: usize,
     /// Test frames.
@@ -228,6 +230,18 @@ impl Results {
                     .ci95
                     .iter()
                     .map(|x| (slack_key(x.slack), x.best_f1))
+                    .collect(),
+                per_sequence_best_f1: r
+                    .per_sequence
+                    .iter()
+                    .map(|(id, a)| {
+                        let by_slack = a
+                            .counts
+                            .iter()
+                            .map(|c| (slack_key(c.slack), c.summary().best_f1))
+                            .collect();
+                        (id.clone(), by_slack)
+                    })
                     .collect(),
                 test_sequences: r.sequences,
                 test_frames: r.summary.frames,

@@ -79,8 +79,23 @@ pub struct FrameView<'a> {
 pub struct Limit {
     /// Only the first this many test sequences, in id order (`None`: all).
     pub sequences: Option<usize>,
-    /// Only the first this many frames of each (`None`: all).
+    /// Only this many frames of each (`None`: all), centred in the sequence: the middle of a
+    /// pour, where its liquid is, rather than its start. Streaming networks start from their
+    /// zero state at the first of them.
     pub frames: Option<usize>,
+}
+
+impl Limit {
+    /// The frames of a sequence with frames `all` that the limit keeps.
+    pub fn frames_of(&self, all: std::ops::Range<usize>) -> std::ops::Range<usize> {
+        match self.frames {
+            Some(n) if n < all.len() => {
+                let start = all.start + (all.len() - n) / 2;
+                start..start + n
+            }
+            _ => all,
+        }
+    }
 }
 
 /// As [`evaluate_per_sequence`] (reader input and target as `io`), showing every frame in
@@ -155,7 +170,7 @@ pub fn evaluate_limited(
             Net::MfCnn(m) => Some(MfStream::new(m)),
             _ => None,
         };
-        for k in s.frames.clone().take(limit.frames.unwrap_or(usize::MAX)) {
+        for k in limit.frames_of(s.frames.clone()) {
             let f = load_frame(&dir, k, input, target)?;
             let (w, h) = (f.width as usize, f.height as usize);
             let x = Tensor::<4>::from_data(TensorData::new(f.input, [1, f.channels, h, w]), device);
@@ -192,4 +207,25 @@ pub fn evaluate_limited(
         out.push((s.id.clone(), acc));
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_frame_limit_keeps_the_middle_of_each_sequence() {
+        let l = Limit {
+            sequences: None,
+            frames: Some(16),
+        };
+        assert_eq!(l.frames_of(75..135), 97..113);
+        assert_eq!(l.frames_of(0..10), 0..10);
+        assert_eq!(Limit::default().frames_of(5..9), 5..9);
+        let odd = Limit {
+            sequences: None,
+            frames: Some(3),
+        };
+        assert_eq!(odd.frames_of(0..8), 2..5);
+    }
 }

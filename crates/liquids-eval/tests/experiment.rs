@@ -67,6 +67,9 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         assert_eq!(j["model"], r.model.name());
         assert_eq!(j["test_sequences"], r.sequences);
         assert_eq!(j["test_frames"], r.summary.frames);
+        let per = j["per_sequence_best_f1"].as_object().unwrap();
+        assert_eq!(per.len(), r.sequences);
+        assert!(per.values().all(|v| v.as_object().unwrap().len() == 5));
         assert_eq!(j["iterations"], preset.iterations);
         let f1 = r.summary.slacks[2].best_f1;
         let jf = j["best_f1"]["2"].as_f64();
