@@ -565,7 +565,7 @@ fn report(
     );
     let _ = writeln!(
         s,
-        "Learning curves (training loss; held-out loss and best F1 at slack 2 on the first {HELDOUT_SEQUENCES} test sequences, {HELDOUT_FRAMES} frames each, every {} iterations):\n",
+        "Learning curves (training loss; held-out loss and best F1 at slack 2 on the first {HELDOUT_SEQUENCES} test sequences, the middle {HELDOUT_FRAMES} frames of each, every {} iterations):\n",
         preset
             .eval_every
             .map_or("(not scored)".to_string(), |k| k.to_string())
