@@ -224,3 +224,50 @@ fn readers_give_frames_crops_windows_sequences_and_segmented_input() {
     let e = frames.get(0).unwrap_err().to_string();
     assert!(e.contains("s000000/rgb/000004.png"), "{e}");
 }
+
+/// For every dataset preset (and the tests' tiny one), no simulation gives both training and
+/// test sequences in any experiment: test sets hold out whole simulations, so no test frame,
+/// sequence or simulation is ever seen in training.
+#[test]
+fn every_preset_holds_out_whole_simulations_in_every_experiment() {
+    let mut configs: Vec<DatasetConfig> = ["quick", "paper"]
+        .iter()
+        .map(|p| DatasetConfig::preset(p).unwrap())
+        .collect();
+    configs.push(tiny());
+    for cfg in &configs {
+        let plan = liquids_data::plan::plan(cfg).unwrap();
+        assert!(
+            !plan.test_sims.is_empty(),
+            "{}: no test simulation",
+            cfg.name
+        );
+        for e in Experiment::ALL {
+            let mut train = std::collections::BTreeSet::new();
+            let mut test = std::collections::BTreeSet::new();
+            for s in &plan.sequences {
+                match s.splits.get(e) {
+                    Some(Part::Train) => train.insert(s.sim.clone()),
+                    Some(Part::Test) => test.insert(s.sim.clone()),
+                    None => false,
+                };
+            }
+            let both: Vec<_> = train.intersection(&test).collect();
+            assert!(both.is_empty(), "{} {e}: {both:?} in both parts", cfg.name);
+            assert!(
+                test.iter().all(|s| plan.test_sims.contains(s)),
+                "{} {e}: a test sequence from a training simulation",
+                cfg.name
+            );
+            // The real presets train and test on something in every experiment (the tiny
+            // one, 6 sequences, may leave a part empty).
+            if cfg.name != "tiny" {
+                assert!(
+                    !train.is_empty() && !test.is_empty(),
+                    "{} {e}: an empty part",
+                    cfg.name
+                );
+            }
+        }
+    }
+}
