@@ -7,13 +7,13 @@
 # Usage: run.sh BIN DATASET OUT      (DATASET: out/quick/dataset of `experiment all --preset quick`)
 set -euo pipefail
 L="$1"; D="$2"; O="$3"; mkdir -p "$O"
-base=(--model cnn --task detection --dataset "$D" --split e1 --eval-every 60 --checkpoint-every 120)
+base=(--task detection --dataset "$D" --split e1 --eval-every 60 --checkpoint-every 120)
 q=(--batch 4 --lr 1e-3)   # the quick preset's
 run() {
-  local name="$1"; shift
+  local name="$1" model="$2"; shift 2
   local t0=$(date +%s.%N)
   if [ ! -f "$O/$name/run/config.json" ]; then
-    "$L" --quiet train "${base[@]}" "$@" --out "$O/$name/run" > "$O/$name.train.log" 2>&1
+    "$L" --quiet train --model "$model" "${base[@]}" "$@" --out "$O/$name/run" > "$O/$name.train.log" 2>&1
   fi
   "$L" --quiet eval --run "$O/$name/run" --dataset "$D" --split e1 --task detection --videos 0 --bootstrap 1000 --out "$O/$name/eval" > "$O/$name.eval.log" 2>&1
   local t1=$(date +%s.%N)
@@ -30,14 +30,19 @@ print(json.dumps({"run": d.split("/")[-1], "f1_slack2": f1[2.0], "ci95": ci[2.0]
                   "p_r_at_half": half[2.0], "test_sequences": len(seqs), "seconds": round(secs, 1)}))
 PY
 }
-run baseline    --iterations 120 "${q[@]}"
-run iters480    --iterations 480 "${q[@]}"
-run lr1e-4      --iterations 120 --batch 4 --lr 1e-4
-run lr3e-3      --iterations 120 --batch 4 --lr 3e-3
-run loss1to1    --iterations 120 "${q[@]}" --loss-weights 1.0,1.0
-run loss1to03   --iterations 120 "${q[@]}" --loss-weights 1.0,0.3
-run batch16     --iterations 120 --batch 16 --lr 1e-3
+run baseline cnn    --iterations 120 "${q[@]}"
+run iters480 cnn    --iterations 480 "${q[@]}"
+run lr1e-4 cnn      --iterations 120 --batch 4 --lr 1e-4
+run lr3e-3 cnn      --iterations 120 --batch 4 --lr 3e-3
+run loss1to1 cnn    --iterations 120 "${q[@]}" --loss-weights 1.0,1.0
+run loss1to03 cnn   --iterations 120 "${q[@]}" --loss-weights 1.0,0.3
+run batch16 cnn     --iterations 120 --batch 16 --lr 1e-3
 # The paper's recipe: crop pre-training (160x160 crops around liquid; at 160x120 a crop is
 # the frame padded), then full frames from the crop weights.
-run crops120    --iterations 120 "${q[@]}" --crops
-run crops-then-full --iterations 120 "${q[@]}" --init "$O/crops120/run"
+run crops120 cnn    --iterations 120 "${q[@]}" --crops
+run crops-then-full cnn --iterations 120 "${q[@]}" --init "$O/crops120/run"
+# The LSTM-CNN (the quick preset's: unroll 6, batch 1, lr 1e-3), which stays at "all liquid".
+lq=(--unroll 6 --bptt 6 --batch 1)
+run lstm-baseline lstm --iterations 120 "${lq[@]}" --lr 1e-3
+run lstm-lr1e-4   lstm --iterations 120 "${lq[@]}" --lr 1e-4
+run lstm-iters480 lstm --iterations 480 "${lq[@]}" --lr 1e-3
