@@ -46,3 +46,6 @@ lq=(--unroll 6 --bptt 6 --batch 1)
 run lstm-baseline lstm --iterations 120 "${lq[@]}" --lr 1e-3
 run lstm-lr1e-4   lstm --iterations 120 "${lq[@]}" --lr 1e-4
 run lstm-iters480 lstm --iterations 480 "${lq[@]}" --lr 1e-3
+# The paper's init chain: the LSTM-CNN's trunk from a trained CNN (here the 480-iteration one).
+run lstm-from-cnn lstm --iterations 120 "${lq[@]}" --lr 1e-3 --init "$O/iters480/run"
+run lstm-unroll12-batch2 lstm --iterations 120 --unroll 12 --bptt 12 --batch 2 --lr 1e-3
