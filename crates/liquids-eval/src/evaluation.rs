@@ -203,16 +203,11 @@ impl HeldOutSubset {
     pub fn hook(
         &self,
     ) -> impl FnMut(&Net) -> liquids_nets::Result<liquids_nets::training::HeldOut> + '_ {
-        move |n| self.score_for_training(n)
-    }
-
-    /// [`HeldOutSubset::score`] with its error as the training crate's.
-    pub fn score_for_training(
-        &self,
-        net: &Net,
-    ) -> liquids_nets::Result<liquids_nets::training::HeldOut> {
-        self.score(net)
-            .map_err(|e| liquids_nets::Error::Config(format!("scoring the held-out subset: {e}")))
+        move |n| {
+            self.score(n).map_err(|e| {
+                liquids_nets::Error::Config(format!("scoring the held-out subset: {e}"))
+            })
+        }
     }
 }
 

@@ -374,25 +374,35 @@ fn panel(
     }
 }
 
-/// A 5-pixel square at each point.
-fn markers(f: &mut Figure, points: &[[f64; 2]], colour: Colour) {
-    for p in points {
-        f.shapes.push(Shape::Rect {
+/// A scored series: a 2-pixel line through the points (when there are two or more) and a
+/// 5-pixel square at each.
+fn series(f: &mut Figure, points: Vec<[f64; 2]>, colour: Colour) {
+    let squares: Vec<Shape> = points
+        .iter()
+        .map(|p| Shape::Rect {
             x: p[0] - 2.5,
             y: p[1] - 2.5,
             width: 5.0,
             height: 5.0,
             fill: Some(colour),
             stroke: None,
+        })
+        .collect();
+    if points.len() > 1 {
+        f.shapes.push(Shape::Polyline {
+            points,
+            width: 2.0,
+            colour,
         });
     }
+    f.shapes.extend(squares);
 }
 
 /// A tick label: up to three significant digits.
 fn tick(v: f64) -> String {
     if v == 0.0 {
         "0".into()
-    } else if v.abs() >= 100.0 {
+    } else if v.abs() >= 10.0 {
         format!("{v:.0}")
     } else if v.abs() >= 1.0 {
         format!("{v:.1}")
@@ -455,14 +465,7 @@ pub fn curves_figure(metrics: &[liquids_nets::training::Metric], title: &str) ->
         .iter()
         .filter_map(|m| Some(top(m.iteration as f64, m.heldout_loss?)))
         .collect();
-    if held.len() > 1 {
-        f.shapes.push(Shape::Polyline {
-            points: held.clone(),
-            width: 2.0,
-            colour: orange,
-        });
-    }
-    markers(&mut f, &held, orange);
+    series(&mut f, held, orange);
     for (k, (name, c)) in [("training (running mean)", blue), ("held-out", orange)]
         .iter()
         .enumerate()
@@ -487,14 +490,7 @@ pub fn curves_figure(metrics: &[liquids_nets::training::Metric], title: &str) ->
         .iter()
         .map(|m| bottom(m.iteration as f64, m.heldout_f1.unwrap_or(0.0)))
         .collect();
-    if f1.len() > 1 {
-        f.shapes.push(Shape::Polyline {
-            points: f1.clone(),
-            width: 2.0,
-            colour: green,
-        });
-    }
-    markers(&mut f, &f1, green);
+    series(&mut f, f1, green);
     if scored.is_empty() {
         f.text(
             l + pw / 2.0,

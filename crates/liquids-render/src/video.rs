@@ -297,11 +297,10 @@ impl VideoEncoder {
         };
         let prog = self.program.to_string_lossy();
         let mut result = run(&["-c:v", "libx264", "-crf", "18"]);
-        if result.as_ref().is_ok_and(|o| !o.status.success())
-            && result
-                .as_ref()
-                .is_ok_and(|o| String::from_utf8_lossy(&o.stderr).contains("libx264"))
-        {
+        let no_x264 = |o: &std::process::Output| {
+            !o.status.success() && String::from_utf8_lossy(&o.stderr).contains("libx264")
+        };
+        if result.as_ref().is_ok_and(no_x264) {
             result = run(&["-c:v", "mpeg4", "-q:v", "3"]);
         }
         match result {
