@@ -626,3 +626,74 @@ fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
         stderr(&o)
     );
 }
+
+#[test]
+fn dataset_dump_writes_the_readers_items_as_npy() {
+    use liquids_data::reader::{Dataset, RunDataset};
+    use liquids_data::{Experiment, Input, Part, Target};
+    let dir = tempfile::tempdir().unwrap();
+    let toml = dir.path().join("tiny.toml");
+    std::fs::write(&toml, liquids_fixtures::dataset().to_toml_documented()).unwrap();
+    let ds_dir = dir.path().join("ds");
+    let o = generate_cmd(&toml, &ds_dir, &[]).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = dir.path().join("dump");
+    let (d, o) = (ds_dir.to_str().unwrap(), out.to_str().unwrap());
+    let args = [
+        "dataset", "dump", d, "--reader", "windows", "--split", "e4", "--task", "both",
+    ];
+    let o = liquids(
+        &[
+            &args[..],
+            &[
+                "--length", "2", "--crop", "20", "--seed", "5", "--items", "3", "--out", o,
+            ],
+        ]
+        .concat(),
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ds = Dataset::open(&ds_dir).unwrap();
+    let seqs = ds.split(Experiment::E4, Part::Train);
+    let r = RunDataset::windows(&ds, &seqs, 2, Input::Rgb, Target::Tracking).with_crop(Some(20), 5);
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("items.json")).unwrap()).unwrap();
+    assert_eq!(meta["reader_items"], r.len());
+    assert_eq!(meta["items"], 3);
+    for i in 0..3 {
+        let want = r.get(i).unwrap();
+        let (shape, x) = liquids_nets::npy::read(&out.join(format!("{i:06}.input.npy"))).unwrap();
+        assert_eq!(shape, vec![2, 3, 20, 20]);
+        let flat: Vec<f32> = want.iter().flat_map(|s| s.input.clone()).collect();
+        assert_eq!(x, flat, "item {i}");
+        let (shape, t) = liquids_nets::npy::read(&out.join(format!("{i:06}.target.npy"))).unwrap();
+        assert_eq!(shape, vec![2, 20, 20]);
+        let flat: Vec<f32> = want
+            .iter()
+            .flat_map(|s| s.target.iter().map(|&v| v as f32))
+            .collect();
+        assert_eq!(t, flat, "item {i}");
+    }
+    assert!(!out.join("000003.input.npy").exists());
+    // A part with no sequences is an error naming the dataset and the split.
+    let o = liquids(
+        &[
+            "dataset",
+            "dump",
+            d,
+            "--split",
+            "e2",
+            "--part",
+            "train",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("no sequences in the train part of e2"),
+        "{}",
+        stderr(&o)
+    );
+}
