@@ -143,10 +143,38 @@ impl DatasetConfig {
                 },
                 test_share: 0.34,
             }),
+            // The quick grid on 9 simulations (each source into each target, 60 and 90 %
+            // fills, all poured fast so the pour lies inside the frames), 48 sequences of 90
+            // frames (3 s around the pour), 3 simulations held out: more simulations, more
+            // sequences and longer ones are where the quick diagnosis says the budget pays.
+            // 160x120 like quick: a network's iteration costs its pixels, and training length
+            // moved held-out F1 most.
+            "standard" => {
+                let mut c = DatasetConfig::preset("quick")?;
+                c.name = "standard".into();
+                c.scenes = [
+                    "cup-bowl-60-fast",
+                    "cup-dog-dish-90-fast",
+                    "cup-fruit-bowl-60-fast",
+                    "mug-bowl-90-fast",
+                    "mug-dog-dish-60-fast",
+                    "mug-fruit-bowl-90-fast",
+                    "bottle-bowl-60-fast",
+                    "bottle-dog-dish-90-fast",
+                    "bottle-fruit-bowl-60-fast",
+                ]
+                .map(String::from)
+                .to_vec();
+                c.sim_seconds = 5.0;
+                c.sequences = 48;
+                c.frames = [60, 150];
+                c.test_share = 0.34;
+                Ok(c)
+            }
             _ => Err(Error::UnknownName {
                 what: "dataset preset",
                 given: name.to_string(),
-                valid: "quick, paper, or a .toml file".into(),
+                valid: "quick, standard, paper, or a .toml file".into(),
             }),
         }
     }
@@ -444,6 +472,11 @@ mod tests {
         assert_eq!(mixed.resolve().unwrap().grid_size(), 165_888 / 8 * 3);
         let q = DatasetConfig::preset("quick").unwrap().resolve().unwrap();
         assert_eq!(q.scenes.len(), 3);
+        let s = DatasetConfig::preset("standard")
+            .unwrap()
+            .resolve()
+            .unwrap();
+        assert_eq!(s.scenes.len(), 9);
         assert!(DatasetConfig::preset("huge").is_err());
     }
 

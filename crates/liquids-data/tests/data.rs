@@ -230,7 +230,7 @@ fn readers_give_frames_crops_windows_sequences_and_segmented_input() {
 /// sequence or simulation is ever seen in training.
 #[test]
 fn every_preset_holds_out_whole_simulations_in_every_experiment() {
-    let mut configs: Vec<DatasetConfig> = ["quick", "paper"]
+    let mut configs: Vec<DatasetConfig> = ["quick", "standard", "paper"]
         .iter()
         .map(|p| DatasetConfig::preset(p).unwrap())
         .collect();

@@ -31,8 +31,18 @@ pub struct ExperimentPreset {
     pub name: String,
     /// The dataset.
     pub dataset: DatasetConfig,
-    /// Training iterations per network.
+    /// Training iterations per network (every CNN's is `cnn_iterations` when given).
     pub iterations: usize,
+    /// Training iterations of the CNNs (E1, E3), when they differ from `iterations`: the
+    /// CNN's weights start the init chain, so it pays to train it longest.
+    #[serde(default)]
+    pub cnn_iterations: Option<usize>,
+    /// The paper's init chain: E1's MF-CNN and LSTM-CNN and E2's LSTM-CNN start from E1's
+    /// trained CNN (every tensor whose name and shape fit: the trunk, the second 1x1 layer and
+    /// the deconvolution), as the paper's LSTM-CNN and full-image networks start from its
+    /// CNN. E4 always starts from E1's LSTM-CNN; E3's tracking networks start at random.
+    #[serde(default)]
+    pub init_chain: bool,
     /// CNN batch.
     pub cnn_batch: usize,
     /// MF-CNN window.
@@ -51,13 +61,14 @@ pub struct ExperimentPreset {
 
 impl ExperimentPreset {
     /// The names [`ExperimentPreset::named`] takes.
-    pub const NAMES: [&'static str; 2] = ["quick", "paper"];
+    pub const NAMES: [&'static str; 3] = ["quick", "standard", "paper"];
 
-    /// `quick` (minutes on 2 cores) or `paper` (the paper's schedule).
+    /// `quick` (minutes on 2 cores), `standard` (under an hour on 2 cores) or `paper` (the
+    /// paper's schedule, for a GPU cluster).
     pub fn named(name: &str) -> Result<ExperimentPreset> {
         let bad = || Error::File {
             path: PathBuf::from(name),
-            what: "unknown experiment preset (valid: quick, paper)".into(),
+            what: "unknown experiment preset (valid: quick, standard, paper)".into(),
         };
         match name {
             "paper" => Ok(ExperimentPreset {
@@ -70,6 +81,8 @@ impl ExperimentPreset {
                 eval_every: Some(1000),
                 lstm_batch: 5,
                 lr: 1e-4,
+                cnn_iterations: None,
+                init_chain: true,
             }),
             "quick" => Ok(ExperimentPreset {
                 name: "quick".into(),
@@ -79,6 +92,28 @@ impl ExperimentPreset {
                 window: 4,
                 unroll: [6, 6],
                 eval_every: Some(30),
+                lstm_batch: 1,
+                lr: 1e-3,
+                cnn_iterations: Some(480),
+                init_chain: true,
+            }),
+            // Sized for one 2-core machine (under an hour, build apart), spent where the
+            // quick diagnosis says it pays (docs/results/diagnosis-quick/): three times the
+            // simulations and four times the sequences of quick, 90 frames each; each CNN
+            // trained 1,500 iterations (training length moved held-out F1 most), and the
+            // paper's init chain (E1's MF-CNN and LSTM-CNN and E2's LSTM-CNN from E1's CNN,
+            // which doubled to quadrupled them at quick). The MF-CNN window (8) and the LSTM
+            // unroll (12) move toward the paper's 32 as far as the budget allows.
+            "standard" => Ok(ExperimentPreset {
+                name: "standard".into(),
+                dataset: DatasetConfig::preset("standard").map_err(|_| bad())?,
+                iterations: 300,
+                cnn_iterations: Some(1500),
+                init_chain: true,
+                cnn_batch: 4,
+                window: 8,
+                unroll: [12, 12],
+                eval_every: Some(100),
                 lstm_batch: 1,
                 lr: 1e-3,
             }),
@@ -113,7 +148,7 @@ impl ExperimentPreset {
         out: &Path,
     ) -> TrainConfig {
         let mut c = TrainConfig::paper(kind, task, dataset.to_path_buf(), e);
-        c.iterations = self.iterations;
+        c.iterations = self.iterations_of(kind);
         c.lr = self.lr;
         c.net.window = self.window;
         c.batch = match kind {
@@ -127,13 +162,34 @@ impl ExperimentPreset {
             self.unroll[1]
         };
         c.bptt = c.unroll.min(32);
-        c.checkpoint_every = (self.iterations / 4).max(1);
+        c.checkpoint_every = (c.iterations / 4).max(1);
         c.eval_every = self.eval_every;
-        // E4 starts from E1's LSTM-CNN.
-        if e == Experiment::E4 {
-            c.init = Some(out.join("runs/e1-lstm"));
-        }
+        // E4 starts from E1's LSTM-CNN; with the chain, E1's and E2's recurrent and
+        // multi-frame networks from E1's CNN.
+        c.init = match (e, kind) {
+            (Experiment::E4, _) => Some(out.join("runs/e1-lstm")),
+            (Experiment::E1, ModelKind::MfCnn | ModelKind::Lstm)
+            | (Experiment::E2, ModelKind::Lstm)
+                if self.init_chain =>
+            {
+                Some(out.join("runs/e1-cnn"))
+            }
+            _ => None,
+        };
         c
+    }
+
+    /// Training iterations of a network of `kind`.
+    pub fn iterations_of(&self, kind: ModelKind) -> usize {
+        match (kind, self.cnn_iterations) {
+            (ModelKind::Cnn, Some(n)) => n,
+            _ => self.iterations,
+        }
+    }
+
+    /// Whether experiment `e` starts from weights of E1's runs.
+    fn needs_e1(&self, e: Experiment) -> bool {
+        e == Experiment::E4 || (e == Experiment::E2 && self.init_chain)
     }
 }
 
@@ -245,7 +301,7 @@ impl Results {
                     .collect(),
                 test_sequences: r.sequences,
                 test_frames: r.summary.frames,
-                iterations: preset.iterations,
+                iterations: preset.iterations_of(r.model),
             })
             .collect();
         Results {
@@ -282,9 +338,9 @@ pub fn run(
         &mut |_| {},
     )?;
     stages.push(("dataset".into(), t.elapsed().as_secs_f64()));
-    // E4 needs E1's LSTM-CNN.
+    // E4 needs E1's LSTM-CNN, and with the init chain E2 needs E1's CNN.
     let mut order: Vec<Experiment> = which.to_vec();
-    if order.contains(&Experiment::E4) && !order.contains(&Experiment::E1) {
+    if order.iter().any(|&e| preset.needs_e1(e)) && !order.contains(&Experiment::E1) {
         order.insert(0, Experiment::E1);
     }
     order.sort_by_key(|e| Experiment::ALL.iter().position(|x| x == e));
@@ -504,20 +560,26 @@ fn report(
     let d = &preset.dataset;
     let _ = writeln!(
         s,
-        "Setup: {} simulations, {} sequences of {} frames at {}x{} ({} spp); {} training iterations per network (CNN batch {}, MF-CNN window {}, LSTM-CNN unroll {} / {} batch {}), Adam lr {}. Test sets hold out whole simulations. Metric: pixel precision/recall at slack (Euclidean), micro-averaged over all test frames.\n",
+        "Setup: {} simulations, {} sequences of {} frames at {}x{} ({} spp); {} training iterations per CNN and {} per MF-CNN and LSTM-CNN (CNN batch {}, MF-CNN window {}, LSTM-CNN unroll {} / {} batch {}), Adam lr {}; {}. Test sets hold out whole simulations. Metric: pixel precision/recall at slack (Euclidean), micro-averaged over all test frames.\n",
         if d.scenes.iter().any(|x| x == "all") { 81 } else { d.scenes.len() },
         d.sequences,
         d.frames[1] - d.frames[0],
         d.width,
         d.height,
         d.spp,
+        preset.iterations_of(ModelKind::Cnn),
         preset.iterations,
         preset.cnn_batch,
         preset.window,
         preset.unroll[0],
         preset.unroll[1],
         preset.lstm_batch,
-        preset.lr
+        preset.lr,
+        if preset.init_chain {
+            "E1's MF-CNN and LSTM-CNN and E2's LSTM-CNN start from E1's CNN, E4 from E1's LSTM-CNN, E3 at random"
+        } else {
+            "E4 starts from E1's LSTM-CNN, the others at random"
+        }
     );
     let _ = writeln!(s, "| experiment | network | task | test sequences | best F1 slack 0 | 1 | 2 | 95 % CI at 2 | 4 | 8 | AP slack 2 |");
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|");

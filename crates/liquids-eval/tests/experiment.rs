@@ -24,6 +24,26 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         ["e1-cnn", "e1-mfcnn", "e1-lstm", "e3-cnn", "e3-mfcnn", "e3-lstm", "e4-lstm"]
     );
     assert!(stages.iter().any(|s| s == "training e4-lstm"));
+    // The init chain: E1's MF-CNN and LSTM-CNN from E1's CNN, E4 from E1's LSTM-CNN, E3 at
+    // random; the CNNs train for their own number of iterations.
+    let init = |name: &str| {
+        let c: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join("runs").join(name).join("config.json")).unwrap(),
+        )
+        .unwrap();
+        (
+            c["init"]
+                .as_str()
+                .map(|p| p.rsplit('/').next().unwrap().to_string()),
+            c["iterations"].clone(),
+        )
+    };
+    assert_eq!(init("e1-cnn"), (None, 4.into()));
+    assert_eq!(init("e1-mfcnn"), (Some("e1-cnn".into()), 3.into()));
+    assert_eq!(init("e1-lstm"), (Some("e1-cnn".into()), 3.into()));
+    assert_eq!(init("e4-lstm"), (Some("e1-lstm".into()), 3.into()));
+    assert_eq!(init("e3-lstm"), (None, 3.into()));
+    assert_eq!(init("e3-cnn"), (None, 4.into()));
     let report = std::fs::read_to_string(out.join("REPORT.md")).unwrap();
     assert!(
         report.contains("| e3 | lstm | tracking |") && report.contains("paper's findings"),
@@ -70,7 +90,7 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         let per = j["per_sequence_best_f1"].as_object().unwrap();
         assert_eq!(per.len(), r.sequences);
         assert!(per.values().all(|v| v.as_object().unwrap().len() == 5));
-        assert_eq!(j["iterations"], preset.iterations);
+        assert_eq!(j["iterations"], preset.iterations_of(r.model));
         let f1 = r.summary.slacks[2].best_f1;
         let jf = j["best_f1"]["2"].as_f64();
         assert!(
@@ -104,7 +124,8 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         report.contains("95 % bootstrap interval of the difference"),
         "{report}"
     );
-    // Scored while training at iteration 2 and at the end (3), drawn as learning curves.
+    // Scored while training at iteration 2 and at the end (3, or 4 for the CNNs), drawn as
+    // learning curves.
     for r in &rows {
         let name = format!("{}-{}", r.experiment, r.model);
         let m = liquids_nets::training::read_metrics(&out.join("runs").join(&name)).unwrap();
@@ -113,7 +134,7 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
             .filter(|m| m.heldout_loss.is_some_and(f64::is_finite))
             .map(|m| m.iteration)
             .collect();
-        assert_eq!(scored, [2, 3], "{name}");
+        assert_eq!(scored, [2, preset.iterations_of(r.model)], "{name}");
         let png = image::open(out.join("eval").join(&name).join("curves.png")).unwrap();
         assert_eq!((png.width(), png.height()), (640, 480));
         assert!(

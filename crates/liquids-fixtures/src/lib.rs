@@ -65,8 +65,8 @@ pub fn dataset() -> DatasetConfig {
 }
 
 /// The tiny experiment: [`dataset`] lengthened to 1 s of pour and 8 sequences of 8 frames at
-/// 40x32 (all with liquid), two views; 3 training iterations per network, scored on the
-/// held-out subset at iteration 2 and at the end.
+/// 40x32 (all with liquid), two views; 3 training iterations per network (4 for the CNNs),
+/// the init chain on, scored on the held-out subset at iteration 2 and at the end.
 pub fn experiment() -> ExperimentPreset {
     let mut d = dataset();
     d.sim_seconds = 1.0;
@@ -80,6 +80,8 @@ pub fn experiment() -> ExperimentPreset {
         name: "tiny".into(),
         dataset: d,
         iterations: 3,
+        cnn_iterations: Some(4),
+        init_chain: true,
         cnn_batch: 2,
         window: 2,
         unroll: [3, 3],

@@ -7,6 +7,7 @@
 //! each 255 where that object alone covers the pixel centre; A the visible one: 0, 85, 170,
 //! 255), `depth/NNNNNN.png` (16-bit, millimetres along the camera axis) and `timing.json`.
 
+pub mod anisotropic;
 pub mod background;
 pub mod bvh;
 pub mod camera;
@@ -30,7 +31,7 @@ pub use labels::{Label, Target};
 pub use ray::Ray;
 pub use sequence::{render_sequence, RenderConfig, RenderMeta, RenderReport};
 pub use sequence_dir::{frame_file, SequenceDir};
-pub use surface::SurfaceConfig;
+pub use surface::{Kernels, SurfaceConfig};
 pub use thermal::{CalibrationBoard, ThermalConfig};
 pub use trace::{FrameImages, LiquidOptics, Object, World};
 

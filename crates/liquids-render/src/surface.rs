@@ -1,5 +1,7 @@
-//! The liquid's surface at one frame: an SPH density field of the particles, polygonised by
-//! marching cubes (splashsurf_lib), with smooth area-weighted vertex normals.
+//! The liquid's surface at one frame: an SPH volume-fraction field of the particles, with
+//! anisotropic kernels (Yu & Turk 2013, [`crate::anisotropic`]; the default) or round ones
+//! (splashsurf_lib's reconstruction), polygonised by marching cubes (splashsurf_lib), with
+//! smooth area-weighted vertex normals.
 
 use glam::Vec3;
 use liquids_scene::TriMesh;
@@ -20,6 +22,28 @@ pub struct SurfaceConfig {
     pub cube_size: f32,
     /// Iso-surface threshold as a fraction of the rest density.
     pub iso: f32,
+    /// The kernels: `anisotropic` (stretched along streams and sheets, Yu & Turk 2013; the
+    /// default) or `isotropic` (round, splashsurf's reconstruction). Measured against each
+    /// other in BENCHMARKS.md.
+    pub kernels: Kernels,
+    /// Anisotropic: smoothing of the kernel centres toward their neighbours' weighted mean,
+    /// 0 (none) to 1 (Yu & Turk use 0.9).
+    pub smoothing: f32,
+    /// Anisotropic: the largest ratio of a kernel's longest to shortest axis (Yu & Turk's 4).
+    pub max_stretch: f32,
+    /// Anisotropic: the fewest neighbours (within twice the support) for a stretched kernel;
+    /// fewer keep the round one.
+    pub min_neighbors: usize,
+}
+
+/// The kernels of the surface reconstruction.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Kernels {
+    /// Stretched along each particle's neighbourhood (Yu & Turk 2013).
+    Anisotropic,
+    /// Round (splashsurf_lib's reconstruction).
+    Isotropic,
 }
 
 impl Default for SurfaceConfig {
@@ -28,6 +52,10 @@ impl Default for SurfaceConfig {
             support: 4.0,
             cube_size: 1.0,
             iso: 0.6,
+            kernels: Kernels::Anisotropic,
+            smoothing: 0.9,
+            max_stretch: 4.0,
+            min_neighbors: 2,
         }
     }
 }
@@ -39,6 +67,8 @@ impl SurfaceConfig {
             ("surface.support", self.support, 1.0, 20.0),
             ("surface.cube_size", self.cube_size, 0.1, 10.0),
             ("surface.iso", self.iso, 0.01, 2.0),
+            ("surface.smoothing", self.smoothing, 0.0, 1.0),
+            ("surface.max_stretch", self.max_stretch, 1.0, 100.0),
         ] {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 return Err(Error::BadValue {
@@ -60,6 +90,21 @@ pub fn reconstruct(positions: &[Vec3], spacing: f32, cfg: &SurfaceConfig) -> Res
         return Ok(TriMesh::default());
     }
     let r = spacing * (3.0 / (4.0 * std::f32::consts::PI)).cbrt();
+    if cfg.kernels == Kernels::Anisotropic {
+        let a = crate::anisotropic::Anisotropy {
+            smoothing: cfg.smoothing,
+            max_stretch: cfg.max_stretch,
+            min_neighbors: cfg.min_neighbors,
+        };
+        let mesh = crate::anisotropic::reconstruct(
+            positions,
+            cfg.support * r,
+            cfg.cube_size * r,
+            cfg.iso,
+            &a,
+        )?;
+        return Ok(to_trimesh(&mesh));
+    }
     let params = Parameters {
         particle_radius: r,
         rest_density: 1000.0,
@@ -78,9 +123,12 @@ pub fn reconstruct(positions: &[Vec3], spacing: f32, cfg: &SurfaceConfig) -> Res
         .collect();
     let rec = splashsurf_lib::reconstruct_surface::<i64, f32>(&pts, &params)
         .map_err(|e| Error::Surface(e.to_string()))?;
-    let mesh = &rec.mesh;
+    Ok(to_trimesh(&rec.mesh))
+}
+
+fn to_trimesh(mesh: &splashsurf_lib::mesh::TriMesh3d<f32>) -> TriMesh {
     let normals = mesh.vertex_normals();
-    Ok(TriMesh {
+    TriMesh {
         positions: mesh
             .vertices
             .iter()
@@ -88,7 +136,7 @@ pub fn reconstruct(positions: &[Vec3], spacing: f32, cfg: &SurfaceConfig) -> Res
             .collect(),
         normals: normals.iter().map(|n| Vec3::new(n.x, n.y, n.z)).collect(),
         triangles: mesh.triangles.iter().map(|t| t.map(|i| i as u32)).collect(),
-    })
+    }
 }
 
 #[cfg(test)]
@@ -113,9 +161,55 @@ mod tests {
 
     #[test]
     fn a_ball_of_particles_gives_a_closed_ball_of_about_its_volume() {
+        for kernels in [Kernels::Isotropic, Kernels::Anisotropic] {
+            closed_ball(&SurfaceConfig {
+                kernels,
+                ..SurfaceConfig::default()
+            });
+        }
+    }
+
+    #[test]
+    fn anisotropic_kernels_join_a_sparse_stream_that_round_ones_bead() {
+        // A stream one particle wide, particles 3 spacings apart (a pour's thinning stream):
+        // beyond the round kernel's reach, within the anisotropic neighbourhood (5 spacings).
+        let h = 0.004;
+        let pts: Vec<Vec3> = (0..30)
+            .map(|i| Vec3::new(3.0 * h * i as f32, 0.0, 0.0))
+            .collect();
+        let pieces = |kernels| {
+            let cfg = SurfaceConfig {
+                kernels,
+                ..SurfaceConfig::default()
+            };
+            reconstruct(&pts, h, &cfg).unwrap().pieces().len()
+        };
+        let (round, stretched) = (pieces(Kernels::Isotropic), pieces(Kernels::Anisotropic));
+        assert_eq!(stretched, 1, "anisotropic: {stretched} pieces");
+        assert_eq!(round, 30, "isotropic: {round} pieces");
+    }
+
+    #[test]
+    fn anisotropic_surfaces_have_the_same_bits_for_any_thread_count() {
+        let pts = ball(0.004, 0.02);
+        let cfg = SurfaceConfig {
+            kernels: Kernels::Anisotropic,
+            ..SurfaceConfig::default()
+        };
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let a = one.install(|| reconstruct(&pts, 0.004, &cfg).unwrap());
+        let b = reconstruct(&pts, 0.004, &cfg).unwrap();
+        assert_eq!(a.positions, b.positions);
+        assert_eq!(a.triangles, b.triangles);
+    }
+
+    fn closed_ball(cfg: &SurfaceConfig) {
         let (h, radius) = (0.004, 0.03);
         let pts = ball(h, radius);
-        let m = reconstruct(&pts, h, &SurfaceConfig::default()).unwrap();
+        let m = reconstruct(&pts, h, cfg).unwrap();
         assert!(m.triangles.len() > 1000);
         // Closed: every edge is shared by exactly two triangles.
         let mut edges = std::collections::HashMap::new();

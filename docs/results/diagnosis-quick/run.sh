@@ -7,15 +7,16 @@
 # Usage: run.sh BIN DATASET OUT      (DATASET: out/quick/dataset of `experiment all --preset quick`)
 set -euo pipefail
 L="$1"; D="$2"; O="$3"; mkdir -p "$O"
-base=(--task detection --dataset "$D" --split e1 --eval-every 60 --checkpoint-every 120)
+base=(--task detection --dataset "$D" --eval-every 60 --checkpoint-every 120)
+split=e1   # the experiment a run trains and is scored on (changed below for E2)
 q=(--batch 4 --lr 1e-3)   # the quick preset's
 run() {
   local name="$1" model="$2"; shift 2
   local t0=$(date +%s.%N)
   if [ ! -f "$O/$name/run/config.json" ]; then
-    "$L" --quiet train --model "$model" "${base[@]}" "$@" --out "$O/$name/run" > "$O/$name.train.log" 2>&1
+    "$L" --quiet train --model "$model" --split "$split" "${base[@]}" "$@" --out "$O/$name/run" > "$O/$name.train.log" 2>&1
   fi
-  "$L" --quiet eval --run "$O/$name/run" --dataset "$D" --split e1 --task detection --videos 0 --bootstrap 1000 --out "$O/$name/eval" > "$O/$name.eval.log" 2>&1
+  "$L" --quiet eval --run "$O/$name/run" --dataset "$D" --split "$split" --task detection --videos 0 --bootstrap 1000 --out "$O/$name/eval" > "$O/$name.eval.log" 2>&1
   local t1=$(date +%s.%N)
   python3 - "$O/$name" "$(echo "$t1 - $t0" | bc)" <<'PY'
 import json, sys
@@ -49,3 +50,12 @@ run lstm-iters480 lstm --iterations 480 "${lq[@]}" --lr 1e-3
 # The paper's init chain: the LSTM-CNN's trunk from a trained CNN (here the 480-iteration one).
 run lstm-from-cnn lstm --iterations 120 "${lq[@]}" --lr 1e-3 --init "$O/iters480/run"
 run lstm-unroll12-batch2 lstm --iterations 120 --unroll 12 --bptt 12 --batch 2 --lr 1e-3
+# The init chain for the other networks (fourth pass): the MF-CNN (the quick preset's window 4,
+# batch 1) from scratch and from the 480-iteration CNN; the LSTM-CNN from that CNN for longer;
+# and E2's multi-view LSTM-CNN from scratch and from E1's CNN.
+run mfcnn-baseline mfcnn --iterations 120 --window 4 --batch 1 --lr 1e-3
+run mfcnn-from-cnn mfcnn --iterations 120 --window 4 --batch 1 --lr 1e-3 --init "$O/iters480/run"
+run lstm-from-cnn-240 lstm --iterations 240 "${lq[@]}" --lr 1e-3 --init "$O/iters480/run"
+split=e2
+run e2-lstm-baseline lstm --iterations 120 "${lq[@]}" --lr 1e-3
+run e2-lstm-from-e1-cnn lstm --iterations 120 "${lq[@]}" --lr 1e-3 --init "$O/iters480/run"

@@ -49,6 +49,12 @@ enum Command {
         /// Iso-surface threshold, a fraction of the rest density (0.6).
         #[arg(long)]
         iso: Option<f32>,
+        /// Kernels: anisotropic (the renderer's default) or isotropic (round).
+        #[arg(long, value_parser = ["anisotropic", "isotropic"])]
+        kernels: Option<String>,
+        /// Anisotropic kernels: smoothing of the centres, 0..1 (0.9).
+        #[arg(long)]
+        smoothing: Option<f32>,
     },
     /// Frames per second the training readers deliver from a dataset.
     Read {
@@ -76,13 +82,15 @@ fn topology(
         .with_context(|| format!("reading {}", path.display()))?;
     let spacing = meta.config.solver.spacing;
     println!(
-        "{} ({} particles of {:.1} mm; surface: support {} r, cells {} r, iso {})",
+        "{} ({} particles of {:.1} mm; surface: {:?} kernels, support {} r, cells {} r, iso {}, smoothing {})",
         meta.id,
         reader.particles(),
         1e3 * spacing,
+        cfg.kernels,
         cfg.support,
         cfg.cube_size,
-        cfg.iso
+        cfg.iso,
+        cfg.smoothing
     );
     println!("frame  pieces  genus  open  triangles  mesh/particle volume  ms");
     let (mut pieces, mut genera) = (Vec::new(), Vec::new());
@@ -273,8 +281,17 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
             support,
             cube_size,
             iso,
+            kernels,
+            smoothing,
         } => {
             let mut cfg = liquids_render::SurfaceConfig::default();
+            if let Some(k) = kernels {
+                cfg.kernels = match k.as_str() {
+                    "isotropic" => liquids_render::Kernels::Isotropic,
+                    _ => liquids_render::Kernels::Anisotropic,
+                };
+            }
+            cfg.smoothing = smoothing.unwrap_or(cfg.smoothing);
             cfg.support = support.unwrap_or(cfg.support);
             cfg.cube_size = cube_size.unwrap_or(cfg.cube_size);
             cfg.iso = iso.unwrap_or(cfg.iso);

@@ -65,6 +65,10 @@ pub struct Args {
     /// Largest number of liquid interfaces a path meets.
     #[arg(long, default_value_t = 8)]
     max_depth: u32,
+    /// The liquid surface's kernels: anisotropic (stretched along streams and sheets, Yu &
+    /// Turk 2013) or isotropic (round).
+    #[arg(long, default_value = "anisotropic", value_parser = ["anisotropic", "isotropic"])]
+    kernels: String,
     /// Also render a thermal camera beside the colour one (the synthetic rig of `liquids
     /// real`): hot liquid, cool surroundings, sensor blur and noise; writes thermal/ (16-bit
     /// centikelvin PNGs), thermal.json and a calibration pair in calibration/.
@@ -125,6 +129,14 @@ fn config(a: &Args) -> Result<RenderConfig> {
         frames,
         spp: a.spp,
         max_depth: a.max_depth,
+        surface: liquids_render::SurfaceConfig {
+            kernels: if a.kernels == "isotropic" {
+                liquids_render::Kernels::Isotropic
+            } else {
+                liquids_render::Kernels::Anisotropic
+            },
+            ..Default::default()
+        },
         thermal: thermal_config(a)?,
         ..RenderConfig::default()
     };
