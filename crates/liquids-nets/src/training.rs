@@ -70,8 +70,11 @@ pub struct TrainConfig {
     /// Truncated back-propagation: the unroll is trained in chunks of this many frames, the
     /// state carried (detached) between them, one Adam step per chunk.
     pub bptt: usize,
-    /// Adam learning rate.
+    /// Adam learning rate (the peak, with a schedule).
     pub lr: f64,
+    /// How the learning rate changes over the run.
+    #[serde(default)]
+    pub lr_schedule: LrSchedule,
     /// Loss weights.
     pub loss: LossWeights,
     /// Seed of the initial weights, the data order and the crops.
@@ -87,7 +90,37 @@ pub struct TrainConfig {
     pub eval_every: Option<usize>,
 }
 
+/// The learning rate over a run of `T` iterations.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LrSchedule {
+    /// `lr` throughout (the paper's).
+    #[default]
+    Constant,
+    /// Cosine decay from `lr` at the first iteration to 0 after the last: iteration `t`
+    /// (from 0) uses `lr (1 + cos(pi t / T)) / 2`.
+    Cosine,
+}
+
+liquids_scene::cli_names!(LrSchedule, "learning-rate schedule", { Constant => "constant", Cosine => "cosine" });
+
+impl LrSchedule {
+    /// Both.
+    pub const ALL: [LrSchedule; 2] = [LrSchedule::Constant, LrSchedule::Cosine];
+}
+
 impl TrainConfig {
+    /// The learning rate of iteration `t` (from 0) of the run.
+    pub fn lr_at(&self, t: usize) -> f64 {
+        match self.lr_schedule {
+            LrSchedule::Constant => self.lr,
+            LrSchedule::Cosine => {
+                let x = t as f64 / self.iterations.max(1) as f64;
+                self.lr * 0.5 * (1.0 + (std::f64::consts::PI * x).cos())
+            }
+        }
+    }
+
     /// The paper's defaults for a model and task: batch 32 (CNN), 1 (MF-CNN, window 32),
     /// 5 (LSTM-CNN, unroll 32 for detection, 160 for tracking); tracking nets have 3 trunk
     /// layers and 4 input channels.
@@ -114,6 +147,7 @@ impl TrainConfig {
             unroll: if task == Task::Detection { 32 } else { 160 },
             bptt: 32,
             lr: 1e-4,
+            lr_schedule: LrSchedule::Constant,
             loss: LossWeights::default(),
             seed: 0,
             checkpoint_every: 500,
@@ -356,9 +390,9 @@ fn step(
     optim: &mut ModuleOptimizer,
     batch: &[Item],
     cfg: &TrainConfig,
+    lr: f64,
     device: &Device,
 ) -> Result<(Net, f64)> {
-    let lr = cfg.lr;
     match net {
         Net::Cnn(m) => {
             let frames: Vec<&Sample> = batch.iter().map(|i| &i[0]).collect();
@@ -670,7 +704,8 @@ pub fn train_observed(
                 })
             })
             .collect::<liquids_data::Result<_>>()?;
-        let (next, loss) = step(net, &mut optim, &batch, &cfg, &device)?;
+        let lr = cfg.lr_at(state.iteration);
+        let (next, loss) = step(net, &mut optim, &batch, &cfg, lr, &device)?;
         if !loss.is_finite() {
             return Err(Error::Config(format!(
                 "loss is {loss} at iteration {}; stopped, the last good checkpoint is {}",
@@ -708,4 +743,33 @@ pub fn train_observed(
         }
     }
     Ok(state)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_cosine_schedule_falls_from_lr_to_near_zero_and_constant_stays() {
+        let mut c = TrainConfig::paper(
+            ModelKind::Cnn,
+            Task::Detection,
+            PathBuf::from("d"),
+            Experiment::E1,
+        );
+        c.iterations = 100;
+        c.lr = 1e-3;
+        assert_eq!(c.lr_at(0), 1e-3);
+        assert_eq!(c.lr_at(99), 1e-3);
+        c.lr_schedule = LrSchedule::Cosine;
+        assert_eq!(c.lr_at(0), 1e-3);
+        assert!((c.lr_at(50) - 0.5e-3).abs() < 1e-12);
+        assert!(c.lr_at(99) > 0.0 && c.lr_at(99) < 1e-6);
+        assert!((1..100).all(|t| c.lr_at(t) < c.lr_at(t - 1)));
+        // Old configurations, without the field, read as constant.
+        let mut v = serde_json::to_value(&c).unwrap();
+        v.as_object_mut().unwrap().remove("lr_schedule");
+        let back: TrainConfig = serde_json::from_value(v).unwrap();
+        assert_eq!(back.lr_schedule, LrSchedule::Constant);
+    }
 }

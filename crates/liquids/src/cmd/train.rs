@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use liquids_data::Experiment;
 use liquids_eval::evaluation::HeldOutSubset;
-use liquids_nets::training::{train_observed, Task, TrainConfig};
+use liquids_nets::training::{train_observed, LrSchedule, Task, TrainConfig};
 use liquids_nets::ModelKind;
 
 use crate::names::names;
@@ -51,6 +51,10 @@ pub struct Args {
     /// Adam learning rate.
     #[arg(long)]
     lr: Option<f64>,
+    /// Learning-rate schedule: constant (the paper's) or cosine (decay from --lr to 0 over
+    /// the run).
+    #[arg(long, value_parser = crate::names::names(&LrSchedule::ALL, LrSchedule::name))]
+    lr_schedule: Option<LrSchedule>,
     /// Loss weights of liquid and other pixels, POSITIVE,NEGATIVE (the paper's 1.0,0.1).
     #[arg(long, value_name = "POS,NEG", value_parser = parse_weights)]
     loss_weights: Option<liquids_nets::loss::LossWeights>,
@@ -197,6 +201,9 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         }
         if let Some(v) = a.lr {
             cfg.lr = v;
+        }
+        if let Some(v) = a.lr_schedule {
+            cfg.lr_schedule = v;
         }
         if let Some(w) = a.loss_weights {
             cfg.loss = w;
