@@ -218,7 +218,15 @@ pub fn compose_grid(
         let label = if sel.liquid {
             format!("{} #{}", sel.sequence, sel.frame)
         } else {
-            format!("{} #{} (none)", sel.sequence, sel.frame)
+            // A negative's frame number says little; it gives way when the label would run
+            // past its row (120-pixel rows at 160x120).
+            let full = format!("{} #{} (none)", sel.sequence, sel.frame);
+            let [x0, _, x1, _] = raster::text_box(0.0, 0.0, &full, Anchor::Middle);
+            if (x1 - x0) as u32 > th {
+                format!("{} (none)", sel.sequence)
+            } else {
+                full
+            }
         };
         let cy = y as f64 + th as f64 / 2.0;
         raster::text(&mut img, 15.0, cy, &label, Anchor::Middle, true, [0x40; 3]);

@@ -122,6 +122,30 @@ impl Figure {
         });
     }
 
+    /// Text read bottom to top, centred on `(x, y)` (an axis label).
+    pub fn vertical_text(&mut self, x: f64, y: f64, text: &str, colour: Colour) {
+        self.shapes.push(Shape::Text {
+            x,
+            y,
+            text: text.to_string(),
+            anchor: Anchor::Middle,
+            vertical: true,
+            colour,
+        });
+    }
+
+    /// The 1-pixel frame of a plot area, top-left `(l, t)`, `pw x ph`, on whole pixels.
+    pub fn frame(&mut self, l: f64, t: f64, pw: f64, ph: f64, colour: Colour) {
+        self.shapes.push(Shape::Rect {
+            x: crisp(l),
+            y: crisp(t),
+            width: pw,
+            height: ph,
+            fill: None,
+            stroke: Some((colour, 1.0)),
+        });
+    }
+
     /// The figure as SVG (text in DejaVu Sans 13 px where the viewer has it).
     pub fn to_svg(&self) -> String {
         let (w, h) = (self.width, self.height);
@@ -277,23 +301,9 @@ pub fn pr_figure(acc: &Accumulator, title: &str) -> Figure {
             black,
         );
     }
-    f.shapes.push(Shape::Rect {
-        x: crisp(l),
-        y: crisp(t),
-        width: pw,
-        height: ph,
-        fill: None,
-        stroke: Some((black, 1.0)),
-    });
+    f.frame(l, t, pw, ph, black);
     f.text(x(0.5), h - 15.0, "recall", Anchor::Middle, black);
-    f.shapes.push(Shape::Text {
-        x: 22.0,
-        y: y(0.5),
-        text: "precision".into(),
-        anchor: Anchor::Middle,
-        vertical: true,
-        colour: black,
-    });
+    f.vertical_text(22.0, y(0.5), "precision", black);
     for (i, c) in acc.counts.iter().enumerate() {
         let colour = COLOURS[i % COLOURS.len()];
         let pts: Vec<[f64; 2]> = (0..THRESHOLDS)
@@ -347,22 +357,8 @@ fn panel(
             f.text(gx, t + ph + 18.0, &tick(v * x_max), Anchor::Middle, black);
         }
     }
-    f.shapes.push(Shape::Rect {
-        x: crisp(l),
-        y: crisp(t),
-        width: pw,
-        height: ph,
-        fill: None,
-        stroke: Some((black, 1.0)),
-    });
-    f.shapes.push(Shape::Text {
-        x: l - 48.0,
-        y: t + ph / 2.0,
-        text: y_label.into(),
-        anchor: Anchor::Middle,
-        vertical: true,
-        colour: black,
-    });
+    f.frame(l, t, pw, ph, black);
+    f.vertical_text(l - 48.0, t + ph / 2.0, y_label, black);
     if let Some(xl) = x_label {
         f.text(l + pw / 2.0, t + ph + 38.0, xl, Anchor::Middle, black);
     }

@@ -46,6 +46,13 @@ pub enum Kernels {
     Isotropic,
 }
 
+impl Kernels {
+    /// Both.
+    pub const ALL: [Kernels; 2] = [Kernels::Anisotropic, Kernels::Isotropic];
+}
+
+liquids_scene::cli_names!(Kernels, "surface kernels", { Anisotropic => "anisotropic", Isotropic => "isotropic" });
+
 impl Default for SurfaceConfig {
     fn default() -> Self {
         SurfaceConfig {

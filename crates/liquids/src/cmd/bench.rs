@@ -50,8 +50,8 @@ enum Command {
         #[arg(long)]
         iso: Option<f32>,
         /// Kernels: anisotropic (the renderer's default) or isotropic (round).
-        #[arg(long, value_parser = ["anisotropic", "isotropic"])]
-        kernels: Option<String>,
+        #[arg(long, value_parser = crate::names::names(&liquids_render::Kernels::ALL, liquids_render::Kernels::name))]
+        kernels: Option<liquids_render::Kernels>,
         /// Anisotropic kernels: smoothing of the centres, 0..1 (0.9).
         #[arg(long)]
         smoothing: Option<f32>,
@@ -285,12 +285,7 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
             smoothing,
         } => {
             let mut cfg = liquids_render::SurfaceConfig::default();
-            if let Some(k) = kernels {
-                cfg.kernels = match k.as_str() {
-                    "isotropic" => liquids_render::Kernels::Isotropic,
-                    _ => liquids_render::Kernels::Anisotropic,
-                };
-            }
+            cfg.kernels = kernels.unwrap_or(cfg.kernels);
             cfg.smoothing = smoothing.unwrap_or(cfg.smoothing);
             cfg.support = support.unwrap_or(cfg.support);
             cfg.cube_size = cube_size.unwrap_or(cfg.cube_size);

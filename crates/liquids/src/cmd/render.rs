@@ -6,6 +6,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use liquids_render::sequence::{parse_frames, parse_reflectivity, parse_size};
 use liquids_render::texture::{self, Role};
+use liquids_render::Kernels;
 use liquids_render::{render_sequence, RenderConfig, Source, ThermalConfig, View};
 
 use crate::progress::bar;
@@ -67,8 +68,8 @@ pub struct Args {
     max_depth: u32,
     /// The liquid surface's kernels: anisotropic (stretched along streams and sheets, Yu &
     /// Turk 2013) or isotropic (round).
-    #[arg(long, default_value = "anisotropic", value_parser = ["anisotropic", "isotropic"])]
-    kernels: String,
+    #[arg(long, default_value = "anisotropic", value_parser = crate::names::names(&Kernels::ALL, Kernels::name))]
+    kernels: Kernels,
     /// Also render a thermal camera beside the colour one (the synthetic rig of `liquids
     /// real`): hot liquid, cool surroundings, sensor blur and noise; writes thermal/ (16-bit
     /// centikelvin PNGs), thermal.json and a calibration pair in calibration/.
@@ -130,11 +131,7 @@ fn config(a: &Args) -> Result<RenderConfig> {
         spp: a.spp,
         max_depth: a.max_depth,
         surface: liquids_render::SurfaceConfig {
-            kernels: if a.kernels == "isotropic" {
-                liquids_render::Kernels::Isotropic
-            } else {
-                liquids_render::Kernels::Anisotropic
-            },
+            kernels: a.kernels,
             ..Default::default()
         },
         thermal: thermal_config(a)?,
