@@ -314,11 +314,13 @@ impl Results {
 /// Progress messages.
 pub type Progress<'a> = &'a mut dyn FnMut(&str);
 
-/// Runs experiments `which` at `preset` into `out`, writing `out/REPORT.md`.
+/// Runs experiments `which` at `preset` into `out` (training and scoring on `device`),
+/// writing `out/REPORT.md`.
 pub fn run(
     which: &[Experiment],
     preset: &ExperimentPreset,
     out: &Path,
+    device: &burn::tensor::Device,
     progress: Progress,
 ) -> Result<Vec<Row>> {
     let io = |p: &Path| {
@@ -344,7 +346,7 @@ pub fn run(
         order.insert(0, Experiment::E1);
     }
     order.sort_by_key(|e| Experiment::ALL.iter().position(|x| x == e));
-    let device = burn::tensor::Device::flex();
+    let device = device.clone();
     let mut rows = Vec::new();
     let mut figures = Vec::new();
     for e in order {

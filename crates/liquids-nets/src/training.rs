@@ -209,12 +209,26 @@ pub(crate) static INIT_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
 /// `seed` first, if given) under [`INIT_LOCK`]. burn's generator is one per process, so two
 /// runs in one process (tests run in parallel) would otherwise interleave their draws and get
 /// weights that depend on timing.
+///
+/// The weights are always drawn on the CPU (`flex`) and then moved to `device`: each burn
+/// backend has its own generator, and a seed must give the same network on every device.
 pub(crate) fn init_locked(cfg: &NetConfig, device: &Device, seed: Option<u64>) -> Net {
     let _held = INIT_LOCK.lock().unwrap_or_else(|p| p.into_inner());
-    if let Some(s) = seed {
-        device.seed(s);
+    let cpu = Device::flex();
+    if device.clone().without_autodiff() == cpu {
+        if let Some(s) = seed {
+            device.seed(s);
+        }
+        return cfg.init(device);
     }
-    cfg.init(device)
+    if let Some(s) = seed {
+        cpu.seed(s);
+    }
+    let drawn = checkpoint::weights_of(&cfg.init(&cpu));
+    // Re-created on `device` from the values (a module moved across backends would leave
+    // autodiff's tracking behind).
+    checkpoint::load_weights(cfg.init(device), &drawn, Path::new("(initial weights)"))
+        .expect("a network's own weights fit a network of its configuration")
 }
 
 /// One line of `metrics.jsonl`.

@@ -218,3 +218,124 @@ fn the_mfcnn_and_lstm_train_and_the_lstm_starts_from_a_cnn() {
         .join("checkpoints/00000001/weights.safetensors")
         .exists());
 }
+
+/// burn's `wgpu` backend, on whatever Vulkan device the machine has (Mesa's lavapipe on a CPU
+/// machine: Debian `mesa-vulkan-drivers`), against `flex`. Built with `--features wgpu`.
+#[cfg(feature = "wgpu")]
+mod wgpu {
+    use super::*;
+    use liquids_nets::weights;
+
+    /// The wgpu device, or why there is none (no adapter: burn panics while it looks for one).
+    fn wgpu_device() -> Result<Device, String> {
+        let probe = std::panic::catch_unwind(|| {
+            let dev = Device::wgpu(burn::tensor::DeviceKind::DefaultDevice);
+            let t = Tensor::<1>::from_data(TensorData::new(vec![1.0f32, 2.0], [2]), &dev);
+            let v = (t * 2.0).into_data().try_to_vec::<f32>().unwrap();
+            (dev, v)
+        });
+        match probe {
+            Ok((dev, v)) if v == [2.0, 4.0] => Ok(dev),
+            Ok((_, v)) => Err(format!("the wgpu device computed 2 x [1, 2] = {v:?}")),
+            Err(p) => Err(p
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_else(|| "no adapter".into())),
+        }
+    }
+
+    fn weights_at(run: &Path, iteration: usize) -> weights::Weights {
+        weights::read(&run.join(format!("checkpoints/{iteration:08}/weights.safetensors")))
+            .unwrap()
+            .0
+    }
+
+    #[test]
+    fn the_cnn_and_lstm_train_alike_on_wgpu_and_flex_from_the_same_weights() {
+        let gpu = match wgpu_device() {
+            Ok(d) => d,
+            Err(why) => {
+                assert!(
+                    std::env::var_os("LIQUIDS_REQUIRE_WGPU").is_none(),
+                    "LIQUIDS_REQUIRE_WGPU is set but there is no wgpu device: {why}"
+                );
+                eprintln!(
+                    "skipped: no wgpu device ({why}); install Mesa's lavapipe \
+                     (Debian mesa-vulkan-drivers) to run this test"
+                );
+                return;
+            }
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path().join("data");
+        tiny_dataset(&data);
+        let iterations = 4;
+        for kind in [ModelKind::Cnn, ModelKind::Lstm] {
+            let mut cfg = config(kind, &data, iterations);
+            cfg.checkpoint_every = iterations;
+            // A gentle rate: at the tiny test's 2e-3 the third step overshoots, and the
+            // comparison would measure the overshoot's amplification of rounding.
+            cfg.lr = 5e-4;
+            // One set of starting weights for both devices (each device has its own generator).
+            let start = dir.path().join(format!("{kind}-start.safetensors"));
+            let cpu = Device::flex();
+            cpu.seed(7);
+            checkpoint::save(&cfg.net.init(&cpu), &start).unwrap();
+            cfg.init = Some(start);
+            let (cpu_run, gpu_run) = (
+                dir.path().join(format!("{kind}-flex")),
+                dir.path().join(format!("{kind}-wgpu")),
+            );
+            train(Some(&cfg), &cpu_run, false, None, &Device::flex(), &mut |_| {}).unwrap();
+            train(Some(&cfg), &gpu_run, false, None, &gpu, &mut |_| {}).unwrap();
+            let (lc, lg) = (losses(&cpu_run), losses(&gpu_run));
+            assert_eq!(lc.len(), iterations);
+            for (k, (a, b)) in lc.iter().zip(&lg).enumerate() {
+                assert!(
+                    (a - b).abs() <= 1e-4 * a.abs().max(1e-3),
+                    "{kind}: loss at iteration {} is {a} on flex, {b} on wgpu",
+                    k + 1
+                );
+            }
+            let (wc, wg) = (weights_at(&cpu_run, iterations), weights_at(&gpu_run, iterations));
+            assert_eq!(
+                wc.keys().collect::<Vec<_>>(),
+                wg.keys().collect::<Vec<_>>()
+            );
+            // Adam moves each weight by about lr per iteration whatever its gradient's size, so
+            // where a gradient is near 0, rounding can flip a step: the bound on any one weight
+            // is lr x iterations. The updates as a whole must agree closely.
+            let w0 = weights::read(cfg.init.as_ref().unwrap()).unwrap().0;
+            let (mut worst, mut diff2, mut moved2) = ((0.0f32, String::new()), 0.0f64, 0.0f64);
+            for (name, a) in &wc {
+                let (b, s) = (&wg[name], &w0[name]);
+                assert_eq!(a.shape, b.shape, "{kind}: {name}");
+                for ((x, y), z) in a.values.iter().zip(&b.values).zip(&s.values) {
+                    let d = (x - y).abs();
+                    if d > worst.0 {
+                        worst = (d, name.clone());
+                    }
+                    diff2 += (d as f64).powi(2);
+                    moved2 += ((x - z) as f64).powi(2);
+                }
+            }
+            let relative = (diff2 / moved2).sqrt();
+            eprintln!(
+                "{kind}: losses {lc:?} (flex) vs {lg:?} (wgpu); the updates differ by {relative:.2e} \
+                 of their size; the largest weight difference {} in {}",
+                worst.0, worst.1
+            );
+            assert!(
+                relative <= 5e-3,
+                "{kind}: the weights' updates differ by {relative} of their size"
+            );
+            assert!(
+                worst.0 <= cfg.lr as f32 * iterations as f32,
+                "{kind}: weights differ by {} in {} after {iterations} iterations",
+                worst.0,
+                worst.1
+            );
+        }
+    }
+}

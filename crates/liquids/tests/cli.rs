@@ -697,3 +697,72 @@ fn dataset_dump_writes_the_readers_items_as_npy() {
         stderr(&o)
     );
 }
+
+/// `--device`: clap lists the devices; a GPU device the binary was not built for is refused
+/// with how to build it; with `--features wgpu` (and a Vulkan device, e.g. Mesa's lavapipe)
+/// `liquids train --device wgpu` trains, with the losses `flex` gives from the same seed.
+#[test]
+fn train_device_wgpu_trains_like_flex_or_says_how_to_build_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = liquids(&["train", "--device", "tpu"], None);
+    assert!(
+        !o.status.success() && stderr(&o).contains("flex, cpu, wgpu, cuda"),
+        "{}",
+        stderr(&o)
+    );
+    let toml = dir.path().join("tiny.toml");
+    std::fs::write(&toml, liquids_fixtures::dataset().to_toml_documented()).unwrap();
+    let ds = dir.path().join("ds");
+    let o = generate_cmd(&toml, &ds, &[]).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let train = |device: &str| {
+        let out = dir.path().join(device);
+        let o = liquids(
+            &[
+                "train", "--model", "cnn", "--dataset", ds.to_str().unwrap(), "--iterations", "2",
+                "--batch", "2", "--lr", "5e-4", "--device", device, "--out",
+                out.to_str().unwrap(),
+            ],
+            None,
+        );
+        (o, out)
+    };
+    let (o, _) = train("cuda");
+    if !cfg!(feature = "cuda") {
+        assert!(
+            !o.status.success() && stderr(&o).contains("--features cuda"),
+            "{}",
+            stderr(&o)
+        );
+    }
+    let (o, gpu) = train("wgpu");
+    if !cfg!(feature = "wgpu") {
+        assert!(
+            !o.status.success() && stderr(&o).contains("--features wgpu"),
+            "{}",
+            stderr(&o)
+        );
+        eprintln!("skipped the wgpu run: this build has no wgpu feature");
+        return;
+    }
+    if !o.status.success() && std::env::var_os("LIQUIDS_REQUIRE_WGPU").is_none() {
+        eprintln!("skipped the wgpu run: no wgpu device ({})", stderr(&o));
+        return;
+    }
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (o, cpu) = train("flex");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let losses = |run: &Path| -> Vec<f64> {
+        std::fs::read_to_string(run.join("metrics.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["loss"].as_f64().unwrap())
+            .collect()
+    };
+    let (a, b) = (losses(&cpu), losses(&gpu));
+    assert_eq!(a.len(), 2);
+    for (x, y) in a.iter().zip(&b) {
+        assert!((x - y).abs() <= 1e-4 * x.abs(), "flex {a:?}, wgpu {b:?}");
+    }
+    assert!(gpu.join("checkpoints/00000002/weights.safetensors").is_file());
+}

@@ -27,8 +27,9 @@ enum Command {
     /// Forward, training-step and streaming times of the networks, on the shapes that
     /// `torch_nets.py bench` times (run both in the same session and compare).
     Nets {
-        /// Device: flex (CPU), or cuda / wgpu when built with those features.
-        #[arg(long, default_value = "flex")]
+        /// Device: flex or cpu (burn's CPU backend), wgpu (Vulkan, Metal or DX12; Mesa's
+        /// lavapipe on a CPU machine) or cuda; the last two need a build with that feature.
+        #[arg(long, default_value = "flex", value_parser = super::train::DEVICES)]
         device: String,
     },
     /// The liquid surface's topology at some frames of a simulation: connected pieces and

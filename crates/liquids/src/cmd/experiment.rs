@@ -19,6 +19,10 @@ pub struct Args {
     /// Print the plan (dataset, networks, schedule) and stop.
     #[arg(long)]
     dry_run: bool,
+    /// Device of training and scoring: flex or cpu (burn's CPU backend), wgpu or cuda (in a
+    /// build with that feature; the paper preset is sized for a GPU).
+    #[arg(long, default_value = "flex", value_parser = super::train::DEVICES)]
+    device: String,
     /// Output directory: dataset/, runs/, eval/, figures/, REPORT.md.
     #[arg(long, required_unless_present = "dry_run")]
     out: Option<PathBuf>,
@@ -68,7 +72,8 @@ pub fn run_cmd(a: Args, quiet: bool) -> Result<()> {
     let Some(out) = a.out else {
         anyhow::bail!("--out is required")
     };
-    let rows = run(&which, &preset, &out, &mut |m| {
+    let device = super::train::device(&a.device)?;
+    let rows = run(&which, &preset, &out, &device, &mut |m| {
         if !quiet {
             eprintln!("[experiment] {m}");
         }

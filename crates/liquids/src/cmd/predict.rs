@@ -32,8 +32,9 @@ pub struct Args {
     /// Also write the raw logits as NumPy .npy files.
     #[arg(long)]
     npy: bool,
-    /// Device: flex (CPU), or cuda / wgpu when built with those features.
-    #[arg(long, default_value = "flex")]
+    /// Device: flex or cpu (burn's CPU backend), wgpu (Vulkan, Metal or DX12; Mesa's
+    /// lavapipe on a CPU machine) or cuda; the last two need a build with that feature.
+    #[arg(long, default_value = "flex", value_parser = super::train::DEVICES)]
     device: String,
     /// Output directory: a liquid-probability PNG per input frame, named after it (and .npy
     /// logits), and the heatmap over the input in overlays/; video frames are numbered NNNNNN.

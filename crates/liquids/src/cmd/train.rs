@@ -75,8 +75,9 @@ pub struct Args {
     /// Frames of each held-out sequence scored (from its first).
     #[arg(long, default_value_t = liquids_eval::evaluation::HELDOUT_FRAMES, value_name = "N")]
     eval_frames: usize,
-    /// Device: flex (CPU), or cuda / wgpu when built with those features.
-    #[arg(long, default_value = "flex")]
+    /// Device: flex or cpu (burn's CPU backend), wgpu (Vulkan, Metal or DX12; Mesa's
+    /// lavapipe on a CPU machine) or cuda; the last two need a build with that feature.
+    #[arg(long, default_value = "flex", value_parser = super::train::DEVICES)]
     device: String,
     /// Continue the run in this directory from its latest checkpoint.
     #[arg(long, value_name = "RUN_DIR", conflicts_with = "out")]
@@ -106,7 +107,19 @@ fn parse_weights(s: &str) -> std::result::Result<liquids_nets::loss::LossWeights
     Ok(liquids_nets::loss::LossWeights { positive, negative })
 }
 
-/// The device named on the command line.
+/// The devices `--device` takes: `flex` and `cpu` (the same, burn's CPU backend), `wgpu`
+/// and `cuda` (when the binary is built with that cargo feature).
+pub const DEVICES: [&str; 4] = ["flex", "cpu", "wgpu", "cuda"];
+
+#[allow(dead_code)] // unused in a build with every GPU feature
+fn without_feature(name: &str) -> String {
+    format!(
+        "--device {name}: this binary was built without the {name} feature; build it with \
+         `cargo build --release -p liquids --features {name}`"
+    )
+}
+
+/// The device named on the command line (one of [`DEVICES`]).
 pub fn device(name: &str) -> Result<burn::tensor::Device> {
     match name {
         "flex" | "cpu" => Ok(burn::tensor::Device::flex()),
@@ -116,11 +129,11 @@ pub fn device(name: &str) -> Result<burn::tensor::Device> {
         "wgpu" => Ok(burn::tensor::Device::wgpu(
             burn::tensor::DeviceKind::DefaultDevice,
         )),
-        _ => bail!(
-            "--device {name}: this build has flex (CPU){}{}",
-            if cfg!(feature = "cuda") { ", cuda" } else { "" },
-            if cfg!(feature = "wgpu") { ", wgpu" } else { "" }
-        ),
+        #[cfg(not(feature = "cuda"))]
+        "cuda" => bail!(without_feature(name)),
+        #[cfg(not(feature = "wgpu"))]
+        "wgpu" => bail!(without_feature(name)),
+        _ => bail!("--device {name}: the devices are {}", DEVICES.join(", ")),
     }
 }
 
