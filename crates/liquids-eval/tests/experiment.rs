@@ -1,6 +1,7 @@
 //! A tiny end-to-end experiment: dataset, training, evaluation, report; a rerun reuses every
 //! stage and a lost stage is redone.
 
+use burn::tensor::Device;
 use liquids_data::Experiment;
 use liquids_eval::experiment::{run, ExperimentPreset};
 
@@ -10,9 +11,13 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
     let out = dir.path().join("exp");
     let preset = liquids_fixtures::experiment();
     let mut stages = Vec::new();
-    let rows = run(&[Experiment::E3, Experiment::E4], &preset, &out, &mut |m| {
-        stages.push(m.to_string())
-    })
+    let rows = run(
+        &[Experiment::E3, Experiment::E4],
+        &preset,
+        &out,
+        &Device::flex(),
+        &mut |m| stages.push(m.to_string()),
+    )
     .unwrap();
     // E4 pulls in E1 (its LSTM-CNN starts from E1's).
     let names: Vec<String> = rows
@@ -149,9 +154,13 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         .all(|r| r.summary.slacks[2].best_f1.is_some()));
     // A rerun does no work; removing one evaluation redoes only that stage.
     let mut again = Vec::new();
-    let rows2 = run(&[Experiment::E3, Experiment::E4], &preset, &out, &mut |m| {
-        again.push(m.to_string())
-    })
+    let rows2 = run(
+        &[Experiment::E3, Experiment::E4],
+        &preset,
+        &out,
+        &Device::flex(),
+        &mut |m| again.push(m.to_string()),
+    )
     .unwrap();
     assert_eq!(again, ["dataset"], "{again:?}");
     assert!(rows2.iter().all(|r| r.seconds == [0.0, 0.0]));
@@ -169,9 +178,13 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
     std::fs::remove_dir_all(out.join("eval/e3-cnn")).unwrap();
     std::fs::remove_file(out.join("eval/e3-lstm/selected/index.json")).unwrap();
     let mut third = Vec::new();
-    run(&[Experiment::E3], &preset, &out, &mut |m| {
-        third.push(m.to_string())
-    })
+    run(
+        &[Experiment::E3],
+        &preset,
+        &out,
+        &Device::flex(),
+        &mut |m| third.push(m.to_string()),
+    )
     .unwrap();
     assert_eq!(
         third,

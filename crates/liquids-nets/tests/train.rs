@@ -287,7 +287,15 @@ mod wgpu {
                 dir.path().join(format!("{kind}-flex")),
                 dir.path().join(format!("{kind}-wgpu")),
             );
-            train(Some(&cfg), &cpu_run, false, None, &Device::flex(), &mut |_| {}).unwrap();
+            train(
+                Some(&cfg),
+                &cpu_run,
+                false,
+                None,
+                &Device::flex(),
+                &mut |_| {},
+            )
+            .unwrap();
             train(Some(&cfg), &gpu_run, false, None, &gpu, &mut |_| {}).unwrap();
             let (lc, lg) = (losses(&cpu_run), losses(&gpu_run));
             assert_eq!(lc.len(), iterations);
@@ -298,11 +306,11 @@ mod wgpu {
                     k + 1
                 );
             }
-            let (wc, wg) = (weights_at(&cpu_run, iterations), weights_at(&gpu_run, iterations));
-            assert_eq!(
-                wc.keys().collect::<Vec<_>>(),
-                wg.keys().collect::<Vec<_>>()
+            let (wc, wg) = (
+                weights_at(&cpu_run, iterations),
+                weights_at(&gpu_run, iterations),
             );
+            assert_eq!(wc.keys().collect::<Vec<_>>(), wg.keys().collect::<Vec<_>>());
             // Adam moves each weight by about lr per iteration whatever its gradient's size, so
             // where a gradient is near 0, rounding can flip a step: the bound on any one weight
             // is lr x iterations. The updates as a whole must agree closely.

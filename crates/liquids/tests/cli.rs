@@ -719,8 +719,20 @@ fn train_device_wgpu_trains_like_flex_or_says_how_to_build_it() {
         let out = dir.path().join(device);
         let o = liquids(
             &[
-                "train", "--model", "cnn", "--dataset", ds.to_str().unwrap(), "--iterations", "2",
-                "--batch", "2", "--lr", "5e-4", "--device", device, "--out",
+                "train",
+                "--model",
+                "cnn",
+                "--dataset",
+                ds.to_str().unwrap(),
+                "--iterations",
+                "2",
+                "--batch",
+                "2",
+                "--lr",
+                "5e-4",
+                "--device",
+                device,
+                "--out",
                 out.to_str().unwrap(),
             ],
             None,
@@ -756,7 +768,11 @@ fn train_device_wgpu_trains_like_flex_or_says_how_to_build_it() {
         std::fs::read_to_string(run.join("metrics.jsonl"))
             .unwrap()
             .lines()
-            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["loss"].as_f64().unwrap())
+            .map(|l| {
+                serde_json::from_str::<serde_json::Value>(l).unwrap()["loss"]
+                    .as_f64()
+                    .unwrap()
+            })
             .collect()
     };
     let (a, b) = (losses(&cpu), losses(&gpu));
@@ -764,5 +780,7 @@ fn train_device_wgpu_trains_like_flex_or_says_how_to_build_it() {
     for (x, y) in a.iter().zip(&b) {
         assert!((x - y).abs() <= 1e-4 * x.abs(), "flex {a:?}, wgpu {b:?}");
     }
-    assert!(gpu.join("checkpoints/00000002/weights.safetensors").is_file());
+    assert!(gpu
+        .join("checkpoints/00000002/weights.safetensors")
+        .is_file());
 }
