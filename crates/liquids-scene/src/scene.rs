@@ -155,7 +155,13 @@ impl Scene {
     /// The source's pose at time `t` (s): rotated by the tilt about the `y` axis through the
     /// pivot, mouth towards `-x`.
     pub fn source_pose(&self, t: f64) -> Pose {
-        let rotation = Quat::from_rotation_y(-(self.tilt_deg(t).to_radians() as f32));
+        self.source_pose_at(self.tilt_deg(t))
+    }
+
+    /// The source's pose at tilt `tilt_deg` (degrees; 0 upright) about the pivot, whatever
+    /// the trajectory (a controller's pour).
+    pub fn source_pose_at(&self, tilt_deg: f64) -> Pose {
+        let rotation = Quat::from_rotation_y(-(tilt_deg.to_radians() as f32));
         Pose {
             rotation,
             translation: self.pivot - rotation * self.lip,

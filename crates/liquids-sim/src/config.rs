@@ -72,6 +72,11 @@ pub struct SimConfig {
     pub jitter: f32,
     /// Also write one PLY point cloud per frame.
     pub export_ply: bool,
+    /// Set when a controller turned the source frame by frame ([`crate::controlled`]) within
+    /// these limits, instead of `scene.trajectory`: the tilts taken are in `poses.json` and
+    /// `actions.csv`. Absent for a fixed trajectory.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub control: Option<crate::controlled::TiltLimits>,
 }
 
 impl SimConfig {
@@ -87,6 +92,7 @@ impl SimConfig {
             seed: 0,
             jitter: 0.02,
             export_ply: false,
+            control: None,
         }
     }
 

@@ -5,15 +5,19 @@
 //! - [`collider`]: solids and continuous collision;
 //! - [`config`]: what determines a simulation ([`SimConfig`], [`Preset`]) and its figures;
 //! - [`pour`]: a pouring scene from `liquids-scene` simulated end to end ([`simulate`]);
+//! - [`controlled`]: the same scene with the tilt set frame by frame by a controller;
 //! - [`sim_dir`]: the simulation directory's documents (`sim.json`, `poses.json`), readers and
 //!   writers;
 //! - [`frames`]: the particle-frame file format and its reader;
+//! - [`volumes`]: `volumes.csv`, the liquid in the source, the target, on the table and
+//!   elsewhere at every frame (ml);
 //! - [`dam_break`]: the Martin & Moyce validation.
 //!
 //! Units: metres, seconds, kilograms per cubic metre.
 
 pub mod collider;
 pub mod config;
+pub mod controlled;
 pub mod dam_break;
 pub mod files;
 pub mod frames;
@@ -22,6 +26,7 @@ pub mod neighbors;
 pub mod pbf;
 pub mod pour;
 pub mod sim_dir;
+pub mod volumes;
 
 pub use collider::{Collider, Motion};
 pub use config::{Preset, SimConfig, SimReport};

@@ -76,18 +76,13 @@ pub fn seed_particles(scene: &Scene, spacing: f32, jitter: f32, seed: u64) -> Ve
     out
 }
 
-fn fractions(scene: &Scene, x: &[Vec3], t: f64, spacing: f32) -> Fractions {
-    let pose = scene.source_pose(t);
-    let (mut src, mut tgt, mut table) = (0usize, 0usize, 0usize);
-    for p in x {
-        if scene.source.in_cavity(pose.inverse_apply(*p), spacing) {
-            src += 1;
-        } else if scene.target.in_cavity(*p, 2.0 * spacing) {
-            tgt += 1;
-        } else if p.z < 3.0 * spacing {
-            table += 1;
-        }
-    }
+fn fractions(
+    scene: &Scene,
+    source_pose: &liquids_scene::Pose,
+    x: &[Vec3],
+    spacing: f32,
+) -> Fractions {
+    let [src, tgt, table, _] = crate::volumes::counts(scene, source_pose, x, spacing);
     let n = x.len().max(1) as f64;
     let (s, t, b) = (src as f64 / n, tgt as f64 / n, table as f64 / n);
     Fractions {
@@ -156,16 +151,7 @@ fn run(
     let fps = cfg.fps;
 
     progress(Progress::Settling);
-    if cfg.settle_seconds > 0.0 {
-        fluid
-            .advance(&colliders, -cfg.settle_seconds, 0.0, None)
-            .map_err(|e| Error::BlowUpInFrame {
-                frame: 0,
-                source: Box::new(e),
-            })?;
-        // Start the pour from rest.
-        fluid.v.iter_mut().for_each(|v| *v = Vec3::ZERO);
-    }
+    settle(&mut fluid, &colliders, cfg.settle_seconds)?;
 
     let ply_dir = dir.join("ply");
     if cfg.export_ply {
@@ -174,8 +160,17 @@ fn run(
     let particles_path = dir.join("particles.lqp");
     let mut writer = FramesWriter::create(&particles_path, n, fps as f32, true)?;
     let mut stats = SolverStats::default();
+    let mut volumes = Vec::with_capacity(frames);
     for k in 0..frames {
         writer.write_frame(&fluid.x, &fluid.v)?;
+        volumes.push(crate::volumes::measure(
+            &scene,
+            &scene.source_pose(k as f64 / fps),
+            &fluid.x,
+            s,
+            k,
+            fps,
+        ));
         if cfg.export_ply {
             let f = Frame {
                 positions: fluid.x.clone(),
@@ -200,17 +195,41 @@ fn run(
     writer.finish()?;
 
     let t_end = (frames - 1) as f64 / fps;
+    let report = report(
+        &scene,
+        &fluid,
+        &stats,
+        frames,
+        &scene.source_pose(t_end),
+        started,
+    );
+
+    let poses = PosesFile {
+        fps,
+        frames: scene.frame_poses(frames, fps),
+    };
+    let geometry = geometry(&scene);
+    crate::volumes::write(dir, &volumes)?;
+    write_outputs(dir, cfg, &poses, geometry, &report)?;
+    Ok(report)
+}
+
+/// The quality figures of a finished pour of `frames` frames, the source at `source_pose` at
+/// the end.
+pub(crate) fn report(
+    scene: &Scene,
+    fluid: &Fluid,
+    stats: &SolverStats,
+    frames: usize,
+    source_pose: &liquids_scene::Pose,
+    started: Instant,
+) -> SimReport {
     let vp = fluid.particle_volume();
-    let nominal = cfg.scene.fill * scene.source.capacity();
+    let n = fluid.len();
+    let nominal = scene.config.fill * scene.source.capacity();
     let start = n as f64 * vp;
     let end = fluid.len() as f64 * vp;
-    let leaks = Leaks {
-        particles_ever_inside: stats.ever_inside.iter().filter(|b| **b).count() as u64,
-        source: stats.wall_violations.first().copied().unwrap_or(0),
-        target: stats.wall_violations.get(1).copied().unwrap_or(0),
-        below_table: stats.wall_violations.get(2).copied().unwrap_or(0),
-    };
-    let report = SimReport {
+    SimReport {
         particles: n,
         frames,
         substeps: stats.substeps,
@@ -225,23 +244,40 @@ fn run(
             seeding_error: start / nominal - 1.0,
             change: end / start - 1.0,
         },
-        leaks,
-        fractions: fractions(&scene, &fluid.x, t_end, s),
+        leaks: Leaks {
+            particles_ever_inside: stats.ever_inside.iter().filter(|b| **b).count() as u64,
+            source: stats.wall_violations.first().copied().unwrap_or(0),
+            target: stats.wall_violations.get(1).copied().unwrap_or(0),
+            below_table: stats.wall_violations.get(2).copied().unwrap_or(0),
+        },
+        fractions: fractions(scene, source_pose, &fluid.x, fluid.config().spacing),
         wall_time_s: started.elapsed().as_secs_f64(),
         threads: rayon::current_num_threads(),
-    };
+    }
+}
 
-    let poses = PosesFile {
-        fps,
-        frames: scene.frame_poses(frames, fps),
-    };
-    let geometry = Geometry {
+/// The scene's derived geometry, as `sim.json` records it.
+pub(crate) fn geometry(scene: &Scene) -> Geometry {
+    Geometry {
         pivot: scene.pivot,
         lip: scene.lip,
         fill_height_m: scene.fill_height,
         source_capacity_m3: scene.source.capacity(),
         target_capacity_m3: scene.target.capacity(),
-    };
-    write_outputs(dir, cfg, &poses, geometry, &report)?;
-    Ok(report)
+    }
+}
+
+/// Lets the liquid settle for `seconds` in the upright source (the time before 0), then
+/// stops it, so the pour starts from rest.
+pub(crate) fn settle(fluid: &mut Fluid, colliders: &[Collider], seconds: f64) -> Result<()> {
+    if seconds > 0.0 {
+        fluid
+            .advance(colliders, -seconds, 0.0, None)
+            .map_err(|e| Error::BlowUpInFrame {
+                frame: 0,
+                source: Box::new(e),
+            })?;
+        fluid.v.iter_mut().for_each(|v| *v = Vec3::ZERO);
+    }
+    Ok(())
 }

@@ -6,6 +6,8 @@
 //!   poses.json      source and target poses at every frame
 //!   timing.json     wall time and threads (not reproducible, so kept apart)
 //!   particles.lqp   particle positions and velocities at every frame (see [`crate::frames`])
+//!   volumes.csv     the liquid in source, target, on the table, elsewhere per frame, ml
+//!                   (see [`crate::volumes`])
 //!   ply/000000.ply  optional point clouds
 //! ```
 //!

@@ -3,8 +3,10 @@
 use std::path::Path;
 
 use liquids_scene::{ContainerKind, SceneConfig, Trajectory};
+use liquids_sim::controlled::{self, ControlledPour, TiltLimits};
 use liquids_sim::dam_break::{self, DamBreakConfig};
 use liquids_sim::sim_dir::{read_meta, read_poses};
+use liquids_sim::volumes;
 use liquids_sim::{simulate, Error, FramesReader, Preset, SimConfig, SolverConfig};
 
 fn coarse_pour() -> SimConfig {
@@ -79,6 +81,90 @@ fn coarse_pour_keeps_liquid_out_of_walls_incompressible_and_is_deterministic() {
     assert_eq!((reader.len(), reader.particles()), (90, r1.particles));
     let last = reader.frame(89).unwrap();
     assert!(last.positions.iter().all(|p| p.z > 0.0 && p.is_finite()));
+
+    // volumes.csv: every frame, the particles' volume in all, equal to measuring the frames
+    // again (as for a directory made before the file), and the last frame's shares are
+    // sim.json's fractions.
+    let v = volumes::read(&a).unwrap();
+    assert_eq!(v.len(), 90);
+    let total = r1.particles as f64 * 0.006f64.powi(3) * 1e6;
+    for r in &v {
+        let sum = r.source_ml + r.target_ml + r.table_ml + r.elsewhere_ml;
+        assert!(
+            (sum - total).abs() < 0.01,
+            "frame {}: {sum} of {total} ml",
+            r.frame
+        );
+    }
+    assert!((v[0].source_ml - total).abs() < 0.01);
+    assert!((v[89].target_ml / total - f.in_target).abs() < 1e-4);
+    std::fs::remove_file(a.join(volumes::FILE)).unwrap();
+    let measured = volumes::read_or_measure(&a).unwrap();
+    for (x, y) in v.iter().zip(&measured) {
+        assert_eq!(x.frame, y.frame);
+        assert!(
+            (x.target_ml - y.target_ml).abs() < 1e-3 && (x.source_ml - y.source_ml).abs() < 1e-3
+        );
+    }
+}
+
+/// A controller's pour: tilt at the limit until 30 ml are in the target, then back upright;
+/// the limits hold, and the directory is a simulation like any other, with the tilts taken.
+#[test]
+fn a_controlled_pour_follows_its_limits_and_records_its_actions() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = coarse_pour();
+    cfg.seconds = 4.0;
+    let limits = TiltLimits {
+        max_speed_deg_s: 40.0,
+        max_accel_deg_s2: 120.0,
+        max_tilt_deg: 110.0,
+    };
+    let out = dir.path().join("trial");
+    let mut pour = ControlledPour::begin(&cfg, limits, &out).unwrap();
+    assert!(!out.exists(), "staged until finished");
+    let (mut returning, mut prev) = (false, 0.0f64);
+    while pour.can_step() {
+        let v = pour.volumes();
+        returning |= v.target_ml >= 30.0;
+        let cmd = if returning { -1000.0 } else { 1000.0 };
+        pour.step(cmd).unwrap();
+        let (tilt, rate) = pour.tilt();
+        // The acceleration limit, but on the frame that arrives at upright.
+        let dv = if tilt == 0.0 { 3.0 * 4.0 } else { 4.0 };
+        assert!(
+            rate.abs() <= 40.0 + 1e-9 && (rate - prev).abs() <= dv + 1e-9,
+            "rate {prev} -> {rate} at tilt {tilt}"
+        );
+        assert!((0.0..=110.0).contains(&tilt));
+        prev = rate;
+        if returning && tilt == 0.0 {
+            break;
+        }
+    }
+    let frames = pour.frame() + 1;
+    assert!(returning, "30 ml never reached the target");
+    let report = pour.finish().unwrap();
+    assert_eq!(report.frames, frames);
+    let meta = read_meta(&out).unwrap();
+    assert_eq!(meta.config.control, Some(limits));
+    assert!((meta.config.seconds - frames as f64 / 30.0).abs() < 1e-9);
+    let poses = read_poses(&out).unwrap();
+    assert_eq!(poses.frames.len(), frames);
+    let actions = std::fs::read_to_string(out.join(controlled::ACTIONS_FILE)).unwrap();
+    let lines: Vec<&str> = actions.lines().collect();
+    assert_eq!(lines.len(), frames, "a header and one line per step");
+    let last: Vec<f64> = lines[frames - 1]
+        .split(',')
+        .map(|x| x.parse().unwrap())
+        .collect();
+    assert!((last[4] - poses.frames[frames - 1].tilt_deg).abs() < 1e-5);
+    assert_eq!(poses.frames[frames - 1].tilt_deg, 0.0);
+    let v = volumes::read(&out).unwrap();
+    assert_eq!(v.len(), frames);
+    assert!(v[frames - 1].target_ml >= 30.0);
+    assert_eq!(FramesReader::open(&out).unwrap().len(), frames);
+    assert_eq!(report.leaks.particles_ever_inside, 0, "{:?}", report.leaks);
 }
 
 #[test]
