@@ -42,6 +42,9 @@ enum Command {
     Bench(cmd::bench::Args),
     /// Validate the liquid solver against experiments.
     Validate(cmd::validate::Args),
+    /// Pour a requested amount in simulation, closing the loop on a volume estimate; or a
+    /// bench of such trials.
+    Pour(cmd::pour::Args),
 }
 
 fn main() {
@@ -63,6 +66,7 @@ fn main() {
         Command::Experiment(a) => cmd::experiment::run_cmd(a, cli.quiet),
         Command::Bench(a) => cmd::bench::run(a, cli.quiet),
         Command::Validate(a) => cmd::validate::run(a, cli.quiet),
+        Command::Pour(a) => cmd::pour::run(a, cli.quiet),
     };
     if let Err(e) = result {
         eprintln!("error: {e}");

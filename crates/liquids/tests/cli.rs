@@ -784,3 +784,39 @@ fn train_device_wgpu_trains_like_flex_or_says_how_to_build_it() {
         .join("checkpoints/00000002/weights.safetensors")
         .is_file());
 }
+
+/// `liquids pour`: perception mode is refused until it exists, saying so; a request above the
+/// source's content is refused with the content; nothing is written.
+#[test]
+fn pour_refuses_what_it_cannot_do_and_says_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("trial");
+    let o = liquids(
+        &["pour", "--target-ml", "50", "--out", out.to_str().unwrap()],
+        None,
+    );
+    assert!(
+        !o.status.success() && stderr(&o).contains("--oracle"),
+        "{}",
+        stderr(&o)
+    );
+    let o = liquids(
+        &[
+            "pour",
+            "--fill",
+            "0.3",
+            "--target-ml",
+            "900",
+            "--oracle",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(
+        !o.status.success() && stderr(&o).contains("at most the source's content"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!out.exists());
+}

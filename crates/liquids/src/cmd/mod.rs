@@ -5,6 +5,7 @@ pub mod dataset;
 pub mod eval;
 pub mod experiment;
 pub mod generate;
+pub mod pour;
 pub mod predict;
 pub mod real;
 pub mod render;
