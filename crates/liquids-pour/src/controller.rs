@@ -3,8 +3,11 @@
 //! flight and what will still cross the lip while the source turns back, reaches the request.
 //!
 //! Three phases:
-//! 1. **Approach**: tilt at the speed limit until the estimate shows liquid arriving
-//!    (`detect_ml` in the target).
+//! 1. **Approach**: tilt at the speed limit towards the tilt at which the liquid reaches the
+//!    lip (from the source's geometry and fill, [`Plant::spill_tilt_deg`]), braking so as to
+//!    be at `approach_deg_s` (the paper's slow pour, 9 deg/s) `approach_margin_deg` before
+//!    it, then on at that speed until the estimate shows liquid arriving (`detect_ml` in the
+//!    target): a first gush from a full source is then a slow one.
 //! 2. **Pour**: the flow `q` (ml/s, the estimate's slope over `flow_window_s`) is driven
 //!    towards `q* = clamp((V* - V) / tau_s, min_flow_ml_s, max_flow_ml_s)` by a proportional
 //!    law on the tilt rate, `rate = gain (q* - q)`: fast while far from the request, slow near
@@ -25,6 +28,10 @@ use serde::{Deserialize, Serialize};
 pub struct ControllerConfig {
     /// Liquid in the target (ml) that ends the approach.
     pub detect_ml: f64,
+    /// Tilt speed of the approach's last part, near the lip (deg/s).
+    pub approach_deg_s: f64,
+    /// How far before the spill tilt the approach is down to `approach_deg_s` (degrees).
+    pub approach_margin_deg: f64,
     /// Time over which the estimate's slope gives the flow (s).
     pub flow_window_s: f64,
     /// Time constant of the flow set-point: `q* = (V* - V) / tau_s` (s).
@@ -43,6 +50,8 @@ impl Default for ControllerConfig {
     fn default() -> Self {
         ControllerConfig {
             detect_ml: 1.0,
+            approach_deg_s: 9.0,
+            approach_margin_deg: 5.0,
             flow_window_s: 0.2,
             tau_s: 1.0,
             min_flow_ml_s: 10.0,
@@ -74,6 +83,8 @@ pub struct Plant {
     pub max_accel_deg_s2: f64,
     /// Fall time from the lip to the target's brim (s).
     pub fall_s: f64,
+    /// The tilt at which the liquid first reaches the lip (degrees).
+    pub spill_tilt_deg: f64,
 }
 
 /// A controller for one pour.
@@ -144,7 +155,19 @@ impl Controller {
             }
         }
         match self.phase {
-            Phase::Approach => self.plant.max_speed_deg_s,
+            Phase::Approach => {
+                let (v, slow, a) = (
+                    self.plant.max_speed_deg_s,
+                    self.cfg.approach_deg_s.min(self.plant.max_speed_deg_s),
+                    self.plant.max_accel_deg_s2,
+                );
+                let brake = (rate_deg_s.max(slow).powi(2) - slow * slow) / (2.0 * a);
+                if tilt_deg + brake < self.plant.spill_tilt_deg - self.cfg.approach_margin_deg {
+                    v
+                } else {
+                    slow
+                }
+            }
             Phase::Pour => {
                 let set = ((self.target_ml - estimate_ml) / self.cfg.tau_s)
                     .clamp(self.cfg.min_flow_ml_s, self.cfg.max_flow_ml_s);
@@ -165,6 +188,7 @@ mod tests {
             max_speed_deg_s: 30.0,
             max_accel_deg_s2: 90.0,
             fall_s: 0.15,
+            spill_tilt_deg: 60.0,
         }
     }
 
@@ -173,6 +197,12 @@ mod tests {
         let mut c = Controller::new(ControllerConfig::default(), plant(), 100.0);
         assert_eq!(c.command(0.0, 0.0, 0.0, 0.0), 30.0);
         assert_eq!(c.phase(), Phase::Approach);
+        // Braking from 30 to 9 deg/s takes 4.55 degrees at 90 deg/s^2: slow from 50.45 on
+        // (the spill tilt 60, less the margin 5).
+        let mut a = c.clone();
+        assert_eq!(a.command(0.0, 0.0, 50.0, 30.0), 30.0);
+        assert_eq!(a.command(0.0, 0.0, 50.5, 30.0), 9.0);
+        assert_eq!(a.command(0.0, 0.0, 58.0, 9.0), 9.0);
         // Liquid arrives at 20 ml/s: pouring, the set-point far above the flow, so tilt on.
         let mut t = 0.0;
         let mut v = 0.0;

@@ -129,6 +129,45 @@ pub struct PourResult {
 
 const SERIES_HEADER: &str = "frame,t_s,tilt_deg,rate_deg_s,estimate_ml,truth_ml,phase\n";
 
+/// The tilt (degrees) at which the liquid in the source first reaches its lip: the smallest
+/// tilt at which the cavity below the horizontal plane through the lip holds less than the
+/// liquid. Both are counted on a lattice of `spacing` (m) filling the brimful cavity, the
+/// liquid being the lattice points below the fill height; tilts in steps of 0.25 degrees.
+pub fn spill_tilt_deg(scene: &Scene, spacing: f32) -> f64 {
+    let c = &scene.source.cavity;
+    let rmax = c.radius.iter().copied().fold(0.0f32, f32::max);
+    let n = (rmax / spacing).ceil() as i32 + 1;
+    let mut points = Vec::new();
+    let mut k = 0;
+    loop {
+        let z = c.z_bottom + (k as f32 + 0.5) * spacing;
+        if z >= c.z_spill {
+            break;
+        }
+        for j in -n..n {
+            for i in -n..n {
+                let p = glam::Vec3::new((i as f32 + 0.5) * spacing, (j as f32 + 0.5) * spacing, z);
+                if scene.source.in_cavity(p, 0.0) {
+                    points.push(p);
+                }
+            }
+        }
+        k += 1;
+    }
+    let liquid = points.iter().filter(|p| p.z < scene.fill_height).count();
+    (0..=720)
+        .map(|q| q as f64 * 0.25)
+        .find(|&tilt| {
+            let pose = scene.source_pose_at(tilt);
+            let below = points
+                .iter()
+                .filter(|p| pose.apply(**p).z < scene.pivot.z)
+                .count();
+            below < liquid
+        })
+        .unwrap_or(180.0)
+}
+
 /// The oracle estimate: the true volume in the target now.
 pub fn oracle(pour: &ControlledPour) -> Result<f64> {
     Ok(pour.volumes().target_ml)
@@ -175,6 +214,7 @@ pub fn run(
         max_speed_deg_s: cfg.limits.max_speed_deg_s,
         max_accel_deg_s2: cfg.limits.max_accel_deg_s2,
         fall_s: (2.0 * drop / sim.solver.gravity as f64).sqrt(),
+        spill_tilt_deg: spill_tilt_deg(&scene, sim.solver.spacing),
     };
     let mut controller = Controller::new(cfg.controller, plant, cfg.target_ml);
     let mut series = String::from(SERIES_HEADER);

@@ -61,3 +61,24 @@ fn requests_beyond_the_source_or_not_positive_are_refused_with_the_capacity() {
     }
     assert!(!dir.path().join("t").exists());
 }
+
+#[test]
+fn a_fuller_source_spills_at_a_smaller_tilt() {
+    use liquids_scene::Scene;
+    for source in [
+        ContainerKind::Cup,
+        ContainerKind::Bottle,
+        ContainerKind::Mug,
+    ] {
+        let at = |fill: f64| {
+            let mut s = scene(fill);
+            s.source = source;
+            trial::spill_tilt_deg(&Scene::new(s).unwrap(), 0.004)
+        };
+        let (full, half, low) = (at(0.9), at(0.6), at(0.3));
+        assert!(
+            0.0 < full && full < half && half < low && low < 150.0,
+            "{source}: {full} {half} {low}"
+        );
+    }
+}
