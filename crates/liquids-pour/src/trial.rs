@@ -71,6 +71,14 @@ impl TrialConfig {
         }
     }
 
+    /// The simulation the trial steps: the preset's, for at most `max_seconds`.
+    pub fn sim_config(&self) -> SimConfig {
+        let mut sim = SimConfig::new(self.scene, self.preset);
+        sim.seconds = self.max_seconds;
+        sim.seed = self.seed;
+        sim
+    }
+
     /// The source's content at the start (ml): fill times its brimful volume.
     pub fn content_ml(&self) -> Result<f64> {
         let scene = Scene::new(self.scene)?;
@@ -134,26 +142,7 @@ const SERIES_HEADER: &str = "frame,t_s,tilt_deg,rate_deg_s,estimate_ml,truth_ml,
 /// liquid. Both are counted on a lattice of `spacing` (m) filling the brimful cavity, the
 /// liquid being the lattice points below the fill height; tilts in steps of 0.25 degrees.
 pub fn spill_tilt_deg(scene: &Scene, spacing: f32) -> f64 {
-    let c = &scene.source.cavity;
-    let rmax = c.radius.iter().copied().fold(0.0f32, f32::max);
-    let n = (rmax / spacing).ceil() as i32 + 1;
-    let mut points = Vec::new();
-    let mut k = 0;
-    loop {
-        let z = c.z_bottom + (k as f32 + 0.5) * spacing;
-        if z >= c.z_spill {
-            break;
-        }
-        for j in -n..n {
-            for i in -n..n {
-                let p = glam::Vec3::new((i as f32 + 0.5) * spacing, (j as f32 + 0.5) * spacing, z);
-                if scene.source.in_cavity(p, 0.0) {
-                    points.push(p);
-                }
-            }
-        }
-        k += 1;
-    }
+    let points = liquids_sim::pour::cavity_lattice(scene, spacing, scene.source.cavity.z_spill);
     let liquid = points.iter().filter(|p| p.z < scene.fill_height).count();
     (0..=720)
         .map(|q| q as f64 * 0.25)
@@ -202,11 +191,9 @@ pub fn run(
         // A trial killed after its simulation but before its result: redone from the start.
         std::fs::remove_dir_all(&sim_dir).map_err(|e| Error::io(&sim_dir, e))?;
     }
-    let mut sim = SimConfig::new(cfg.scene, cfg.preset);
-    sim.seconds = cfg.max_seconds;
-    sim.seed = cfg.seed;
+    let sim = cfg.sim_config();
     let mut pour = ControlledPour::begin(&sim, cfg.limits, &sim_dir)?;
-    let scene = Scene::new(cfg.scene)?;
+    let scene = pour.scene();
     // The truth counts liquid once it is inside the target's cavity, below its brim: the fall
     // that matters is from the lip to the brim.
     let drop = (scene.pivot.z - scene.target.cavity.z_spill).max(0.0) as f64;
@@ -214,7 +201,7 @@ pub fn run(
         max_speed_deg_s: cfg.limits.max_speed_deg_s,
         max_accel_deg_s2: cfg.limits.max_accel_deg_s2,
         fall_s: (2.0 * drop / sim.solver.gravity as f64).sqrt(),
-        spill_tilt_deg: spill_tilt_deg(&scene, sim.solver.spacing),
+        spill_tilt_deg: spill_tilt_deg(scene, sim.solver.spacing),
     };
     let mut controller = Controller::new(cfg.controller, plant, cfg.target_ml);
     let mut series = String::from(SERIES_HEADER);

@@ -26,7 +26,7 @@ use crate::frames::FramesWriter;
 use crate::pbf::{Fluid, SolverStats};
 use crate::sim_dir::{write_outputs, PosesFile};
 use crate::volumes::FrameVolumes;
-use crate::{io_err, write_atomic, Error, Result};
+use crate::{write_atomic, Error, Result};
 
 /// The file of the controller's actions in a controlled simulation's directory.
 pub const ACTIONS_FILE: &str = "actions.csv";
@@ -166,12 +166,7 @@ impl ControlledPour {
     pub fn begin(cfg: &SimConfig, limits: TiltLimits, out: &Path) -> Result<ControlledPour> {
         cfg.validate()?;
         limits.validate()?;
-        if out.exists() {
-            if !crate::sim_dir::is_empty_dir(out) {
-                return Err(Error::OutputExists(out.to_path_buf()));
-            }
-            std::fs::remove_dir(out).map_err(io_err(out))?;
-        }
+        crate::pour::clear_empty_output(out)?;
         let mut cfg = cfg.clone();
         cfg.control = Some(limits);
         let started = Instant::now();
@@ -357,16 +352,7 @@ impl ControlledPour {
             write_outputs(&dir, &cfg, &poses, geometry, &report)?;
             Ok(report)
         })();
-        match result {
-            Ok(report) => {
-                staged.commit(Existing::ReplaceEmpty)?;
-                Ok(report)
-            }
-            Err(e) => {
-                staged.abandon();
-                Err(e)
-            }
-        }
+        staged.finish(result, Existing::ReplaceEmpty)
     }
 }
 

@@ -106,6 +106,25 @@ impl Staged {
     pub fn abandon(self) {
         let _ = std::fs::remove_dir_all(&self.tmp);
     }
+
+    /// Commits it when `result` (what filling it gave) is a success, else abandons it;
+    /// returns `result`, or the commit's error.
+    pub fn finish<T, E: From<PathError>>(
+        self,
+        result: Result<T, E>,
+        existing: Existing,
+    ) -> Result<T, E> {
+        match result {
+            Ok(v) => {
+                self.commit(existing)?;
+                Ok(v)
+            }
+            Err(e) => {
+                self.abandon();
+                Err(e)
+            }
+        }
+    }
 }
 
 #[cfg(test)]

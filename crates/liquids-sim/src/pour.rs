@@ -46,34 +46,46 @@ pub fn scene_colliders(scene: &Arc<Scene>) -> Vec<Collider> {
     ]
 }
 
-/// Initial particles: a lattice of the given spacing filling the upright source's cavity up to
-/// the fill height, jittered, in world coordinates.
-pub fn seed_particles(scene: &Scene, spacing: f32, jitter: f32, seed: u64) -> Vec<Vec3> {
+/// The centres of a lattice of `spacing` (m) filling the upright source's cavity up to the
+/// height `z_top` (m), in the source's local frame, in a fixed order (layers from the
+/// bottom, then rows, then columns).
+pub fn cavity_lattice(scene: &Scene, spacing: f32, z_top: f32) -> Vec<Vec3> {
     let c = &scene.source.cavity;
     let rmax = c.radius.iter().copied().fold(0.0f32, f32::max);
     let n = (rmax / spacing).ceil() as i32 + 1;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let pose = scene.source_pose(0.0);
     let mut out = Vec::new();
     let mut k = 0;
     loop {
         let z = c.z_bottom + (k as f32 + 0.5) * spacing;
-        if z >= scene.fill_height {
+        if z >= z_top {
             break;
         }
         for j in -n..n {
             for i in -n..n {
                 let p = Vec3::new((i as f32 + 0.5) * spacing, (j as f32 + 0.5) * spacing, z);
                 if scene.source.in_cavity(p, 0.0) && scene.source.distance(p).0 >= 0.0 {
-                    let mut jit = || rng.random_range(-1.0f32..1.0) * jitter * spacing;
-                    let q = p + Vec3::new(jit(), jit(), jit());
-                    out.push(pose.apply(q));
+                    out.push(p);
                 }
             }
         }
         k += 1;
     }
     out
+}
+
+/// Initial particles: the [`cavity_lattice`] up to the fill height, jittered, in world
+/// coordinates.
+pub fn seed_particles(scene: &Scene, spacing: f32, jitter: f32, seed: u64) -> Vec<Vec3> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let pose = scene.source_pose(0.0);
+    cavity_lattice(scene, spacing, scene.fill_height)
+        .into_iter()
+        .map(|p| {
+            let mut jit = || rng.random_range(-1.0f32..1.0) * jitter * spacing;
+            let q = p + Vec3::new(jit(), jit(), jit());
+            pose.apply(q)
+        })
+        .collect()
 }
 
 fn fractions(
@@ -115,24 +127,23 @@ pub fn simulate(
     progress: &mut dyn FnMut(Progress),
 ) -> Result<SimReport> {
     cfg.validate()?;
+    clear_empty_output(out)?;
+    let started = Instant::now();
+    let staged = Staged::begin(out)?;
+    let report = run(cfg, staged.path(), progress, started);
+    staged.finish(report, Existing::ReplaceEmpty)
+}
+
+/// Refuses an output directory that holds anything, and removes an empty one (so that the
+/// staged directory can be renamed into place).
+pub(crate) fn clear_empty_output(out: &Path) -> Result<()> {
     if out.exists() {
         if !is_empty_dir(out) {
             return Err(Error::OutputExists(out.to_path_buf()));
         }
         std::fs::remove_dir(out).map_err(io_err(out))?;
     }
-    let started = Instant::now();
-    let staged = Staged::begin(out)?;
-    match run(cfg, staged.path(), progress, started) {
-        Ok(report) => {
-            staged.commit(Existing::ReplaceEmpty)?;
-            Ok(report)
-        }
-        Err(e) => {
-            staged.abandon();
-            Err(e)
-        }
-    }
+    Ok(())
 }
 
 fn run(

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use liquids_pour::trial::{self, Mode, PourResult, TrialConfig};
-use liquids_scene::{ContainerKind, SceneConfig, Trajectory};
+use liquids_scene::Trajectory;
 use liquids_sim::Preset;
 
 use crate::names::names;
@@ -49,15 +49,8 @@ impl Perception {
 
 #[derive(clap::Args)]
 struct One {
-    /// Source container: cup, bottle or mug.
-    #[arg(long, default_value = "cup", value_parser = names(&ContainerKind::SOURCES, ContainerKind::name))]
-    cup: ContainerKind,
-    /// Target container: bowl, dog-dish or fruit-bowl.
-    #[arg(long, default_value = "bowl", value_parser = names(&ContainerKind::TARGETS, ContainerKind::name))]
-    bowl: ContainerKind,
-    /// Initial fill of the source, a fraction of its brimful volume in (0, 1).
-    #[arg(long, default_value_t = 0.6, allow_negative_numbers = true)]
-    fill: f64,
+    #[command(flatten)]
+    containers: super::simulate::Containers,
     /// The amount to pour into the target (ml).
     #[arg(long, value_name = "ML", allow_negative_numbers = true)]
     target_ml: Option<f64>,
@@ -94,17 +87,8 @@ struct Bench {
     out: PathBuf,
 }
 
-fn scene(cup: ContainerKind, bowl: ContainerKind, fill: f64) -> SceneConfig {
-    SceneConfig {
-        source: cup,
-        target: bowl,
-        fill,
-        trajectory: Trajectory::Slow,
-    }
-}
-
 fn run_trial(cfg: &TrialConfig, out: &Path, quiet: bool, label: &str) -> Result<PourResult> {
-    let frames = (cfg.max_seconds * 30.0).round() as u64;
+    let frames = cfg.sim_config().frames() as u64;
     let pb = bar(frames, "frames", quiet);
     pb.set_prefix(label.to_string());
     let mut estimate = |p: &liquids_sim::controlled::ControlledPour| {
@@ -131,7 +115,9 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
                 bail!("liquids pour needs --target-ml and --out (or the bench subcommand)");
             };
             let mode = o.perception.mode()?;
-            let mut cfg = TrialConfig::new(scene(o.cup, o.bowl, o.fill), o.preset, target_ml, mode);
+            // The trajectory is unused: the controller tilts.
+            let scene = o.containers.scene(Trajectory::Slow);
+            let mut cfg = TrialConfig::new(scene, o.preset, target_ml, mode);
             cfg.seed = o.seed;
             let r = run_trial(&cfg, &out, quiet, "pour")?;
             println!(

@@ -18,8 +18,9 @@ pub enum Export {
     Ply,
 }
 
-#[derive(Parser)]
-pub struct Args {
+/// The containers and fill of a pouring scene (`liquids simulate`, `liquids pour`).
+#[derive(clap::Args)]
+pub struct Containers {
     /// Source container: cup, bottle or mug.
     #[arg(long, default_value = "cup", value_parser = names(&ContainerKind::SOURCES, ContainerKind::name))]
     cup: ContainerKind,
@@ -29,6 +30,24 @@ pub struct Args {
     /// Initial fill of the source, a fraction of its brimful volume in (0, 1).
     #[arg(long, default_value_t = 0.6, allow_negative_numbers = true)]
     fill: f64,
+}
+
+impl Containers {
+    /// The scene of these containers and fill, tilted by `trajectory`.
+    pub fn scene(&self, trajectory: Trajectory) -> SceneConfig {
+        SceneConfig {
+            source: self.cup,
+            target: self.bowl,
+            fill: self.fill,
+            trajectory,
+        }
+    }
+}
+
+#[derive(Parser)]
+pub struct Args {
+    #[command(flatten)]
+    containers: Containers,
     /// Pouring trajectory: slow, fast or partial.
     #[arg(long, default_value = "slow", value_parser = names(&Trajectory::ALL, Trajectory::name))]
     trajectory: Trajectory,
@@ -139,12 +158,7 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
         }
         return Ok(());
     }
-    let scene = SceneConfig {
-        source: args.cup,
-        target: args.bowl,
-        fill: args.fill,
-        trajectory: args.trajectory,
-    };
+    let scene = args.containers.scene(args.trajectory);
     scene.validate().context("invalid scene")?;
     let cfg = config(&args, scene)?;
     if let Some(r) = one(&cfg, &args.out, &scene.id(), quiet)? {
