@@ -153,7 +153,6 @@ pub struct ControlledPour {
     writer: FramesWriter,
     volumes: Vec<FrameVolumes>,
     actions: Vec<Action>,
-    tilts: Vec<f64>,
     stats: SolverStats,
     staged: Staged,
     started: Instant,
@@ -204,7 +203,6 @@ impl ControlledPour {
             writer,
             volumes: Vec::new(),
             actions: Vec::new(),
-            tilts: vec![0.0],
             stats: SolverStats::default(),
             staged,
             started,
@@ -296,7 +294,6 @@ impl ControlledPour {
         self.frame += 1;
         self.rate = rate;
         self.tilt = tilt;
-        self.tilts.push(tilt);
         self.actions.push(Action {
             frame: self.frame,
             t_s: t1,
@@ -317,7 +314,6 @@ impl ControlledPour {
             writer,
             volumes,
             actions,
-            tilts,
             stats,
             staged,
             started,
@@ -330,7 +326,11 @@ impl ControlledPour {
             let frames = frame + 1;
             // The recorded duration: what was stepped.
             cfg.seconds = frames as f64 / cfg.fps;
-            let end_pose = scene.source_pose_at(tilts.last().copied().unwrap_or(0.0));
+            // Upright at frame 0, then the tilt each action reached.
+            let tilts: Vec<f64> = std::iter::once(0.0)
+                .chain(actions.iter().map(|a| a.tilt_deg))
+                .collect();
+            let end_pose = scene.source_pose_at(tilts[tilts.len() - 1]);
             let report = crate::pour::report(&scene, &fluid, &stats, frames, &end_pose, started);
             let poses = PosesFile {
                 fps: cfg.fps,
