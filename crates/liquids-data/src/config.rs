@@ -72,8 +72,9 @@ pub struct GridConfig {
 }
 
 impl DatasetConfig {
-    /// A named preset: `quick` (finishes in a few minutes on 2 cores) or `paper` (the paper's
-    /// dataset: 81 simulations, 10,122 sequences of 450 frames at 400x300).
+    /// A named preset: `quick` (finishes in a few minutes on 2 cores), `standard` (the
+    /// standard experiment's), `pour` (closed-loop pouring's perception data) or `paper` (the
+    /// paper's dataset: 81 simulations, 10,122 sequences of 450 frames at 400x300).
     pub fn preset(name: &str) -> Result<DatasetConfig> {
         match name {
             "paper" => Ok(DatasetConfig {
@@ -171,10 +172,47 @@ impl DatasetConfig {
                 c.test_share = 0.34;
                 Ok(c)
             }
+            // The data of closed-loop pouring's perception (`liquids pour train-volume` and
+            // its tracking network): the six source-target pairs that `liquids pour bench`
+            // does not pour (its trials are cup into bowl, bottle into dog dish and mug into
+            // fruit bowl, so every bench trial is a pair no network or volume model saw), each
+            // at 60 % poured part-way and back (`partial`) and at 90 % poured fast: pours
+            // that stop and settle, and full ones. One view, the pour's (`s-level-mid`: a
+            // fixed view of E1, E3 and E4, the stream in profile, the liquid hidden inside the
+            // target), 24 sequences of 240 frames (0-8 s: from upright, the
+            // target empty, as a pour begins, to the pour's end), 3 simulations
+            // held out.
+            "pour" => {
+                let mut c = DatasetConfig::preset("quick")?;
+                c.name = "pour".into();
+                c.scenes = [
+                    "cup-dog-dish-60-partial",
+                    "cup-dog-dish-90-fast",
+                    "cup-fruit-bowl-60-partial",
+                    "cup-fruit-bowl-90-fast",
+                    "mug-bowl-60-partial",
+                    "mug-bowl-90-fast",
+                    "mug-dog-dish-60-partial",
+                    "mug-dog-dish-90-fast",
+                    "bottle-bowl-60-partial",
+                    "bottle-bowl-90-fast",
+                    "bottle-fruit-bowl-60-partial",
+                    "bottle-fruit-bowl-90-fast",
+                ]
+                .map(String::from)
+                .to_vec();
+                c.sim_seconds = 8.0;
+                c.sequences = 24;
+                c.negative_share = 0.0;
+                c.frames = [0, 240];
+                c.grid.views = vec!["s-level-mid".into()];
+                c.test_share = 0.25;
+                Ok(c)
+            }
             _ => Err(Error::UnknownName {
                 what: "dataset preset",
                 given: name.to_string(),
-                valid: "quick, standard, paper, or a .toml file".into(),
+                valid: "quick, standard, pour, paper, or a .toml file".into(),
             }),
         }
     }

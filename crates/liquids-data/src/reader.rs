@@ -125,18 +125,7 @@ pub fn load_frame(dir: &Path, k: usize, input: Input, target: Target) -> Result<
             }
             (lw, lh, 3, rgb_to_chw(rgb))
         }
-        Input::Segmented { width, height } => {
-            let n = (width * height) as usize;
-            let mut v = vec![0f32; 4 * n];
-            for y in 0..height {
-                for x in 0..width {
-                    let (sx, sy) = (nearest(x, width, lw), nearest(y, height, lh));
-                    let class = liquids_render::labels::visible_class(labels.get_pixel(sx, sy).0);
-                    v[class * n + (y * width + x) as usize] = 1.0;
-                }
-            }
-            (width, height, 4, v)
-        }
+        Input::Segmented { width, height } => (width, height, 4, segmented(labels, width, height)),
     };
     // The target at the input's size (nearest, like the input).
     let mut t = vec![0u8; (w * h) as usize];
@@ -155,8 +144,25 @@ pub fn load_frame(dir: &Path, k: usize, input: Input, target: Target) -> Result<
     })
 }
 
+/// The visible-object map of the label image `labels` as the segmented input: a 4-channel
+/// one-hot `4 x height x width` (background or table, cup, bowl, liquid), resampled to
+/// `width x height` by nearest pixel centres.
+pub fn segmented(labels: &image::RgbaImage, width: u32, height: u32) -> Vec<f32> {
+    let (lw, lh) = labels.dimensions();
+    let n = (width * height) as usize;
+    let mut v = vec![0f32; 4 * n];
+    for y in 0..height {
+        for x in 0..width {
+            let (sx, sy) = (nearest(x, width, lw), nearest(y, height, lh));
+            let class = liquids_render::labels::visible_class(labels.get_pixel(sx, sy).0);
+            v[class * n + (y * width + x) as usize] = 1.0;
+        }
+    }
+    v
+}
+
 /// Source index of output pixel `i` of `out` pixels resampled from `src` (nearest centre).
-fn nearest(i: u32, out: u32, src: u32) -> u32 {
+pub fn nearest(i: u32, out: u32, src: u32) -> u32 {
     (((i as u64 * 2 + 1) * src as u64) / (out as u64 * 2)).min(src as u64 - 1) as u32
 }
 

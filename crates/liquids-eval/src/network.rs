@@ -7,7 +7,7 @@ use std::path::Path;
 use burn::tensor::{Device, Tensor, TensorData};
 use liquids_data::reader::{load_frame, Dataset, Input, Target};
 use liquids_data::{Experiment, Part};
-use liquids_nets::inference::{LstmStream, MfStream};
+use liquids_nets::inference::Streamer;
 use liquids_nets::Net;
 
 use crate::metric::Accumulator;
@@ -162,35 +162,12 @@ pub fn evaluate_limited(
     for s in &seqs {
         let mut acc = Accumulator::new(slacks);
         let dir = ds.dir(s);
-        let mut lstm = match net {
-            Net::Lstm(m) => Some(LstmStream::new(m)),
-            _ => None,
-        };
-        let mut mf = match net {
-            Net::MfCnn(m) => Some(MfStream::new(m)),
-            _ => None,
-        };
+        let mut stream = Streamer::new(net);
         for k in limit.frames_of(s.frames.clone()) {
             let f = load_frame(&dir, k, input, target)?;
             let (w, h) = (f.width as usize, f.height as usize);
             let x = Tensor::<4>::from_data(TensorData::new(f.input, [1, f.channels, h, w]), device);
-            let logits = match (net, &mut lstm, &mut mf) {
-                (Net::Cnn(m), _, _) => m.forward(x),
-                (_, Some(st), _) => st.push(x),
-                (_, _, Some(st)) => st.push(x),
-                _ => unreachable!("every network kind is handled"),
-            };
-            let l = logits
-                .to_data()
-                .try_to_vec::<f32>()
-                .map_err(|e| Error::File {
-                    path: dir.clone(),
-                    what: format!("{e:?}"),
-                })?;
-            let n = w * h;
-            let prob: Vec<f32> = (0..n)
-                .map(|i| 1.0 / (1.0 + (l[i] - l[n + i]).exp()))
-                .collect();
+            let (_, prob) = stream.push(x)?;
             let truth: Vec<bool> = f.target.iter().map(|&t| t == 1).collect();
             acc.add(&prob, &truth, w, h);
             visit(&FrameView {

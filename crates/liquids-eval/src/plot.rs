@@ -394,6 +394,67 @@ fn series(f: &mut Figure, points: Vec<[f64; 2]>, colour: Colour) {
     f.shapes.extend(squares);
 }
 
+/// A scatter plot of point groups (a legend entry and a colour of [`COLOURS`] each), with a
+/// line at y = 0: e.g. errors against the amount requested. Axes span the points (y
+/// symmetric about 0).
+pub fn scatter_figure(
+    title: &str,
+    (x_label, y_label): (&str, &str),
+    groups: &[(String, Vec<[f64; 2]>)],
+) -> Figure {
+    let (w, h, l, r, t, b) = (640.0, 420.0, 80.0, 20.0, 44.0, 60.0);
+    let (pw, ph) = (w - l - r, h - t - b);
+    let (black, grey) = ([0; 3], [0xdd; 3]);
+    let mut f = Figure::new(w as u32, h as u32, [255; 3]);
+    f.text(w / 2.0, 24.0, title, Anchor::Middle, black);
+    let pts = groups.iter().flat_map(|g| g.1.iter());
+    let x_max = pts.clone().map(|p| p[0]).fold(0.0f64, f64::max).max(1e-9) * 1.1;
+    let y_max = pts.map(|p| p[1].abs()).fold(0.0f64, f64::max).max(1e-9) * 1.15;
+    let at = move |x: f64, y: f64| {
+        [
+            l + (x / x_max).clamp(0.0, 1.0) * pw,
+            t + (0.5 - 0.5 * (y / y_max).clamp(-1.0, 1.0)) * ph,
+        ]
+    };
+    for k in 0..=4 {
+        let v = k as f64 / 4.0;
+        let gy = crisp(t + v * ph);
+        f.line([l, gy], [l + pw, gy], 1.0, grey);
+        f.text(
+            l - 6.0,
+            gy + 4.0,
+            &tick((1.0 - 2.0 * v) * y_max),
+            Anchor::End,
+            black,
+        );
+        let gx = crisp(l + v * pw);
+        f.line([gx, t], [gx, t + ph], 1.0, grey);
+        f.text(gx, t + ph + 18.0, &tick(v * x_max), Anchor::Middle, black);
+    }
+    f.line(at(0.0, 0.0), at(x_max, 0.0), 1.0, black);
+    f.frame(l, t, pw, ph, black);
+    f.vertical_text(l - 52.0, t + ph / 2.0, y_label, black);
+    f.text(l + pw / 2.0, t + ph + 40.0, x_label, Anchor::Middle, black);
+    for (k, (name, points)) in groups.iter().enumerate() {
+        let c = COLOURS[k % COLOURS.len()];
+        for p in points {
+            let [x, y] = at(p[0], p[1]);
+            f.shapes.push(Shape::Rect {
+                x: x - 3.0 + 2.0 * k as f64,
+                y: y - 3.0,
+                width: 6.0,
+                height: 6.0,
+                fill: Some(c),
+                stroke: None,
+            });
+        }
+        let y = t + 14.0 + 18.0 * k as f64;
+        f.line([l + 12.0, y], [l + 30.0, y], 5.0, c);
+        f.text(l + 36.0, y + 4.0, name, Anchor::Start, black);
+    }
+    f
+}
+
 /// A tick label: up to three significant digits.
 fn tick(v: f64) -> String {
     if v == 0.0 {

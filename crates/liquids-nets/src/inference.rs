@@ -6,7 +6,7 @@ use std::collections::VecDeque;
 
 use burn::tensor::{Device, Tensor, TensorData};
 
-use crate::model::{LstmCnn, LstmState, MfCnn, NetConfig};
+use crate::model::{Cnn, LstmCnn, LstmState, MfCnn, Net, NetConfig};
 use crate::{Error, Result};
 
 /// A `[1, C, H, W]` tensor from channel-major values, checking the channel count and size
@@ -101,5 +101,53 @@ impl<'a> MfStream<'a> {
         }
         let cat = Tensor::cat(self.features.iter().cloned().collect(), 1);
         self.net.head(cat, h, w)
+    }
+}
+
+/// Any network fed one frame at a time, liquid probabilities out: the CNN frame by frame, the
+/// MF-CNN over its sliding window ([`MfStream`]), the LSTM-CNN with its state ([`LstmStream`]).
+pub enum Streamer<'a> {
+    /// The single-frame CNN.
+    Cnn(&'a Cnn),
+    /// The MF-CNN's window.
+    MfCnn(MfStream<'a>),
+    /// The LSTM-CNN's state.
+    Lstm(LstmStream<'a>),
+}
+
+impl<'a> Streamer<'a> {
+    /// A stream at its start (the LSTM-CNN's zero state, the MF-CNN's empty window).
+    pub fn new(net: &'a Net) -> Self {
+        match net {
+            Net::Cnn(m) => Streamer::Cnn(m),
+            Net::MfCnn(m) => Streamer::MfCnn(MfStream::new(m)),
+            Net::Lstm(m) => Streamer::Lstm(LstmStream::new(m)),
+        }
+    }
+
+    /// Logits `[1, 2, H, W]` for the next frame `[1, C, H, W]`.
+    pub fn logits(&mut self, frame: Tensor<4>) -> Tensor<4> {
+        match self {
+            Streamer::Cnn(m) => m.forward(frame),
+            Streamer::MfCnn(s) => s.push(frame),
+            Streamer::Lstm(s) => s.push(frame),
+        }
+    }
+
+    /// The logits of the next frame `[1, C, H, W]` (channel-major, as [`Streamer::logits`])
+    /// and the liquid probability per pixel, row-major (the two classes' softmax,
+    /// `1 / (1 + e^(l0 - l1))`).
+    pub fn push(&mut self, frame: Tensor<4>) -> Result<(Vec<f32>, Vec<f32>)> {
+        let [_, _, h, w] = frame.dims();
+        let l = self
+            .logits(frame)
+            .to_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| Error::Input(format!("reading the logits: {e:?}")))?;
+        let n = w * h;
+        let p = (0..n)
+            .map(|i| 1.0 / (1.0 + (l[i] - l[n + i]).exp()))
+            .collect();
+        Ok((l, p))
     }
 }

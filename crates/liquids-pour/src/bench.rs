@@ -8,7 +8,7 @@ use liquids_scene::{ContainerKind, SceneConfig, Trajectory};
 use liquids_sim::Preset;
 use serde::{Deserialize, Serialize};
 
-use crate::trial::{Mode, PourResult, TrialConfig};
+use crate::trial::{Mode, PerceptionSettings, PourResult, TrialConfig};
 use crate::{Error, Result};
 
 /// The scenes trials cycle through: every source and every target once.
@@ -23,12 +23,13 @@ pub const FILLS: [f64; 2] = [0.9, 0.6];
 
 /// The trials of a bench: trial `i` pours `targets[(i + i / 3) mod R]` (so that every scene
 /// meets every request) from scene `PAIRS[i mod 3]` at fill `FILLS[(i / 3) mod 2]`, seed `i`,
-/// into `dir/trials/NNN`.
+/// once in each of `modes` (the perception settings with perception), into
+/// `dir/trials/NNN/MODE` (`oracle`, `perception`).
 pub fn plan(
     trials: usize,
     targets: &[f64],
     preset: Preset,
-    mode: Mode,
+    modes: &[(Mode, Option<PerceptionSettings>)],
     dir: &Path,
 ) -> Result<Vec<(TrialConfig, PathBuf)>> {
     if trials == 0 || targets.is_empty() {
@@ -36,8 +37,9 @@ pub fn plan(
             "a bench needs at least one trial and one request".into(),
         ));
     }
-    (0..trials)
-        .map(|i| {
+    let mut out = Vec::new();
+    for i in 0..trials {
+        for (mode, perception) in modes {
             let (source, target) = PAIRS[i % PAIRS.len()];
             let scene = SceneConfig {
                 source,
@@ -46,12 +48,18 @@ pub fn plan(
                 trajectory: Trajectory::Slow,
             };
             let request = targets[(i + i / PAIRS.len()) % targets.len()];
-            let mut cfg = TrialConfig::new(scene, preset, request, mode);
+            let mut cfg = TrialConfig::new(scene, preset, request, *mode);
             cfg.seed = i as u64;
+            cfg.perception = perception.clone();
             cfg.validate()?;
-            Ok((cfg, dir.join("trials").join(format!("{i:03}"))))
-        })
-        .collect()
+            let name = match mode {
+                Mode::Oracle => "oracle",
+                Mode::Perception => "perception",
+            };
+            out.push((cfg, dir.join("trials").join(format!("{i:03}")).join(name)));
+        }
+    }
+    Ok(out)
 }
 
 /// Errors of one mode over its trials (ml).
@@ -122,14 +130,64 @@ pub fn summarize(preset: Preset, results: &[PourResult]) -> Summary {
     }
 }
 
-/// Writes `dir/summary.json` atomically.
+/// Writes `dir/summary.json` atomically, and the errors against the requests as
+/// `dir/errors.png` and `dir/errors.svg`.
 pub fn write_summary(dir: &Path, summary: &Summary) -> Result<()> {
     let path = dir.join("summary.json");
     let json = serde_json::to_vec_pretty(summary).map_err(|e| Error::Format {
         path: path.clone(),
         what: e.to_string(),
     })?;
-    crate::write_atomic(&path, &json)
+    crate::write_atomic(&path, &json)?;
+    let groups: Vec<(String, Vec<[f64; 2]>)> = summary
+        .modes
+        .iter()
+        .map(|m| {
+            let name = match m.mode {
+                Mode::Oracle => "oracle",
+                Mode::Perception => "perception",
+            };
+            (
+                format!("{name}: mean |error| {:.1} ml", m.mean_abs_error_ml),
+                summary
+                    .trials
+                    .iter()
+                    .filter(|r| r.mode == m.mode)
+                    .map(|r| [r.target_ml, r.error_ml])
+                    .collect(),
+            )
+        })
+        .collect();
+    let fig = liquids_eval::plot::scatter_figure(
+        "Closed-loop pouring: poured - requested",
+        ("requested (ml)", "error (ml)"),
+        &groups,
+    );
+    crate::write_atomic(&dir.join("errors.svg"), fig.to_svg().as_bytes())?;
+    liquids_eval::write_png(
+        &image::DynamicImage::ImageRgb8(fig.to_image()),
+        &dir.join("errors.png"),
+    )?;
+    Ok(())
+}
+
+/// The `source-target-fill` of each trial in `plan` that is the scene and fill of one of
+/// `sims` (simulation ids, `cup-bowl-60-fast`): trials that are not held out of that training.
+pub fn seen_in_training(plan: &[(TrialConfig, PathBuf)], sims: &[String]) -> Vec<String> {
+    let mut seen: Vec<String> = Vec::new();
+    for (cfg, _) in plan {
+        let prefix = format!(
+            "{}-{}-{:.0}-",
+            cfg.scene.source,
+            cfg.scene.target,
+            100.0 * cfg.scene.fill
+        );
+        let name = prefix.trim_end_matches('-').to_string();
+        if sims.iter().any(|s| s.starts_with(&prefix)) && !seen.contains(&name) {
+            seen.push(name);
+        }
+    }
+    seen
 }
 
 #[cfg(test)]
@@ -142,7 +200,7 @@ mod tests {
             7,
             &[50.0, 100.0],
             Preset::Quick,
-            Mode::Oracle,
+            &[(Mode::Oracle, None)],
             Path::new("b"),
         )
         .unwrap();
@@ -150,7 +208,7 @@ mod tests {
         assert_eq!(p[4].0.scene.source, ContainerKind::Bottle);
         assert_eq!(p[4].0.scene.fill, 0.6);
         assert_eq!(p[4].0.target_ml, 100.0);
-        assert_eq!(p[4].1, Path::new("b/trials/004"));
+        assert_eq!(p[4].1, Path::new("b/trials/004/oracle"));
         let results: Vec<PourResult> = p
             .iter()
             .enumerate()
@@ -165,6 +223,7 @@ mod tests {
                 frames: 90,
                 mode: Mode::Oracle,
                 settings: cfg.clone(),
+                cost: None,
             })
             .collect();
         let s = summarize(Preset::Quick, &results);
@@ -175,6 +234,35 @@ mod tests {
             (7, 2.0, 3.0)
         );
         assert!((m.mean_abs_error_ml - 12.0 / 7.0).abs() < 1e-12 && m.mean_error_ml == 0.0);
-        assert!(plan(0, &[50.0], Preset::Quick, Mode::Oracle, Path::new("b")).is_err());
+        assert_eq!(
+            seen_in_training(
+                &p,
+                &["mug-bowl-60-fast".into(), "cup-bowl-90-partial".into()]
+            ),
+            vec!["cup-bowl-90".to_string()]
+        );
+        let none = [(Mode::Oracle, None)];
+        assert!(plan(0, &[50.0], Preset::Quick, &none, Path::new("b")).is_err());
+    }
+
+    #[test]
+    fn the_pour_dataset_holds_out_every_scene_and_fill_of_the_bench() {
+        let data = liquids_data::DatasetConfig::preset("pour").unwrap();
+        let both = [(Mode::Oracle, None)];
+        let p = plan(
+            24,
+            &[50.0, 100.0, 150.0],
+            Preset::Quick,
+            &both,
+            Path::new("b"),
+        )
+        .unwrap();
+        assert_eq!(seen_in_training(&p, &data.scenes), Vec::<String>::new());
+        // Every source and every target of the bench is in the data, in other pairs.
+        for (cfg, _) in &p {
+            for name in [cfg.scene.source.to_string(), cfg.scene.target.to_string()] {
+                assert!(data.scenes.iter().any(|s| s.contains(&name)), "{name}");
+            }
+        }
     }
 }

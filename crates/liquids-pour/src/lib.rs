@@ -7,16 +7,22 @@
 //!   in flight);
 //! - [`trial`]: one trial into a directory (`sim/`, `series.csv`, `pour.json`), with the
 //!   estimate from the truth (`oracle`, the controller alone) or from perception;
+//! - [`perception`]: the estimate from rendered frames, a tracking network and a volume
+//!   model, and the trial's video;
+//! - [`volume`]: the volume model (millilitres from the network's liquid probabilities) and
+//!   its training;
 //! - [`bench`]: many trials over scenes, fills and requests, and their errors.
 //!
 //! Volumes are in millilitres, times in seconds, angles in degrees.
 
 pub mod bench;
 pub mod controller;
+pub mod perception;
 pub mod trial;
+pub mod volume;
 
 pub use controller::{Controller, ControllerConfig, Phase};
-pub use trial::{Mode, PourResult, TrialConfig};
+pub use trial::{Estimator, Mode, Oracle, PourResult, TrialConfig};
 
 /// Errors of pouring.
 #[derive(Debug, thiserror::Error)]
@@ -47,6 +53,18 @@ pub enum Error {
     /// A scene error.
     #[error(transparent)]
     Scene(#[from] liquids_scene::Error),
+    /// A render error.
+    #[error(transparent)]
+    Render(#[from] liquids_render::Error),
+    /// A dataset error.
+    #[error(transparent)]
+    Data(#[from] liquids_data::Error),
+    /// A network error.
+    #[error(transparent)]
+    Nets(#[from] liquids_nets::Error),
+    /// An evaluation (figure, video) error.
+    #[error(transparent)]
+    Eval(#[from] liquids_eval::Error),
 }
 
 impl Error {

@@ -5,13 +5,16 @@
 //! DIR/
 //!   sim/          the controlled simulation (a simulation directory: liquids_sim::controlled)
 //!   series.csv    per frame: t_s, tilt_deg, rate_deg_s, estimate_ml, truth_ml, phase
+//!   pour.mp4      perception trials: RGB | liquid heatmap | the estimate, truth and request
+//!                 over time (PNG frames in pour/ without ffmpeg)
 //!   pour.json     the result (PourResult); written last, so its presence marks a finished trial
 //! ```
 //!
 //! A trial whose `pour.json` exists with the same settings is finished and is not redone; one
 //! killed before that is redone from the start (its simulation is staged and never counts).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use liquids_scene::{Scene, SceneConfig};
 use liquids_sim::controlled::{ControlledPour, TiltLimits};
@@ -19,6 +22,7 @@ use liquids_sim::{Preset, SimConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::controller::{Controller, ControllerConfig, Phase, Plant};
+use crate::perception::{FilterConfig, PerceptionTiming};
 use crate::{Error, Result};
 
 /// Where the volume estimate comes from.
@@ -53,6 +57,23 @@ pub struct TrialConfig {
     pub max_seconds: f64,
     /// Where the estimate comes from.
     pub mode: Mode,
+    /// Perception's settings (perception mode only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub perception: Option<PerceptionSettings>,
+}
+
+/// What a perception trial watches with.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerceptionSettings {
+    /// The tracking network's checkpoint (weights file).
+    pub checkpoint: PathBuf,
+    /// The volume model's directory.
+    pub volume_model: PathBuf,
+    /// The view rendered.
+    pub view: liquids_render::View,
+    /// The estimate's filter.
+    pub filter: FilterConfig,
 }
 
 impl TrialConfig {
@@ -68,6 +89,7 @@ impl TrialConfig {
             settle_after_s: 1.0,
             max_seconds: 20.0,
             mode,
+            perception: None,
         }
     }
 
@@ -98,6 +120,12 @@ impl TrialConfig {
             )));
         }
         self.limits.validate()?;
+        if (self.mode == Mode::Perception) != self.perception.is_some() {
+            return Err(Error::Request(
+                "perception settings are for perception mode, and perception mode needs them"
+                    .into(),
+            ));
+        }
         for (v, name) in [
             (self.settle_after_s, "settle_after_s"),
             (self.max_seconds, "max_seconds"),
@@ -133,6 +161,50 @@ pub struct PourResult {
     pub mode: Mode,
     /// The settings.
     pub settings: TrialConfig,
+    /// Where a frame's time went (means per frame; absent in trials made before).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cost: Option<FrameCost>,
+}
+
+/// Seconds per frame of a trial, by stage (means over its frames).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FrameCost {
+    /// Frames.
+    pub frames: usize,
+    /// The solver's step.
+    pub simulate_s: f64,
+    /// Perception (zero in oracle mode).
+    pub perception: PerceptionTiming,
+    /// The video's frame.
+    pub video_s: f64,
+    /// The rest: seeding and settling the liquid, the controller, writing the simulation.
+    pub other_s: f64,
+    /// Everything.
+    pub total_s: f64,
+}
+
+/// Where the estimate comes from, frame by frame.
+pub trait Estimator {
+    /// The estimate (ml in the target) at the pour's last frame.
+    fn estimate(&mut self, pour: &ControlledPour) -> Result<f64>;
+    /// Seconds spent so far, by stage: perception's and the video's.
+    fn spent(&self) -> (PerceptionTiming, f64) {
+        (PerceptionTiming::default(), 0.0)
+    }
+    /// After the last frame, before the result is written: what the estimator writes into
+    /// the trial's directory `out` (a video).
+    fn finish(&mut self, _out: &Path, _target_ml: f64) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// The oracle: the true volume in the target.
+pub struct Oracle;
+
+impl Estimator for Oracle {
+    fn estimate(&mut self, pour: &ControlledPour) -> Result<f64> {
+        oracle(pour)
+    }
 }
 
 const SERIES_HEADER: &str = "frame,t_s,tilt_deg,rate_deg_s,estimate_ml,truth_ml,phase\n";
@@ -162,29 +234,37 @@ pub fn oracle(pour: &ControlledPour) -> Result<f64> {
     Ok(pour.volumes().target_ml)
 }
 
-/// Runs the trial `cfg` into `out`, the estimate from `estimate` (called once per frame with
+/// The finished trial in `out` with the settings `cfg`, if there is one; an error if `out`
+/// holds a finished trial of other settings.
+pub fn finished(cfg: &TrialConfig, out: &Path) -> Result<Option<PourResult>> {
+    let result_path = out.join("pour.json");
+    let Ok(text) = std::fs::read_to_string(&result_path) else {
+        return Ok(None);
+    };
+    let done: PourResult = serde_json::from_str(&text).map_err(|e| Error::Format {
+        path: result_path.clone(),
+        what: e.to_string(),
+    })?;
+    if &done.settings == cfg {
+        return Ok(Some(done));
+    }
+    Err(Error::Request(format!(
+        "{} holds a trial with other settings; use another --out",
+        out.display()
+    )))
+}
+
+/// Runs the trial `cfg` into `out`, the estimate from `estimator` (asked once per frame with
 /// the pour in progress); returns the finished result (from `out/pour.json` if the same trial
 /// already finished there).
-pub fn run(
-    cfg: &TrialConfig,
-    out: &Path,
-    estimate: &mut dyn FnMut(&ControlledPour) -> Result<f64>,
-) -> Result<PourResult> {
+pub fn run(cfg: &TrialConfig, out: &Path, estimator: &mut dyn Estimator) -> Result<PourResult> {
     cfg.validate()?;
-    let result_path = out.join("pour.json");
-    if let Ok(text) = std::fs::read_to_string(&result_path) {
-        let done: PourResult = serde_json::from_str(&text).map_err(|e| Error::Format {
-            path: result_path.clone(),
-            what: e.to_string(),
-        })?;
-        if &done.settings == cfg {
-            return Ok(done);
-        }
-        return Err(Error::Request(format!(
-            "{} holds a trial with other settings; use another --out",
-            out.display()
-        )));
+    if let Some(done) = finished(cfg, out)? {
+        return Ok(done);
     }
+    let result_path = out.join("pour.json");
+    let started = Instant::now();
+    let mut simulate_s = 0.0;
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let sim_dir = out.join("sim");
     if sim_dir.exists() {
@@ -223,7 +303,7 @@ pub fn run(
             pour.volumes().target_ml
         ));
     };
-    let mut est = estimate(&pour)?;
+    let mut est = estimator.estimate(&pour)?;
     loop {
         let (tilt, rate) = pour.tilt();
         let cmd = if upright_at.is_some() {
@@ -240,8 +320,10 @@ pub fn run(
         if !pour.can_step() {
             break;
         }
+        let t = Instant::now();
         pour.step(cmd)?;
-        est = estimate(&pour)?;
+        simulate_s += t.elapsed().as_secs_f64();
+        est = estimator.estimate(&pour)?;
         if upright_at.is_none() && controller.phase() == Phase::Return && pour.tilt().0 == 0.0 {
             upright_at = Some(pour.time_s());
         }
@@ -249,6 +331,33 @@ pub fn run(
     let v = pour.volumes();
     let frames = pour.frame() + 1;
     pour.finish()?;
+    estimator.finish(out, cfg.target_ml)?;
+    let (perception, video_s) = estimator.spent();
+    let total_s = started.elapsed().as_secs_f64();
+    let n = frames as f64;
+    let mut per_frame = perception;
+    for v in [
+        &mut per_frame.surface_s,
+        &mut per_frame.rgb_s,
+        &mut per_frame.labels_s,
+        &mut per_frame.network_s,
+        &mut per_frame.estimate_s,
+    ] {
+        *v /= n;
+    }
+    let spent_perceiving = perception.surface_s
+        + perception.rgb_s
+        + perception.labels_s
+        + perception.network_s
+        + perception.estimate_s;
+    let cost = FrameCost {
+        frames,
+        simulate_s: simulate_s / n,
+        perception: per_frame,
+        video_s: video_s / n,
+        other_s: (total_s - simulate_s - spent_perceiving - video_s).max(0.0) / n,
+        total_s: total_s / n,
+    };
     let result = PourResult {
         target_ml: cfg.target_ml,
         poured_ml: v.target_ml,
@@ -260,6 +369,7 @@ pub fn run(
         frames,
         mode: cfg.mode,
         settings: cfg.clone(),
+        cost: Some(cost),
     };
     crate::write_atomic(&out.join("series.csv"), series.as_bytes())?;
     let json = serde_json::to_vec_pretty(&result).map_err(|e| Error::Format {

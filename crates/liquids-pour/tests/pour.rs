@@ -1,5 +1,7 @@
 //! Pouring trials at the quick preset: the oracle controller lands the request, a finished
-//! trial is not redone, bad requests are refused.
+//! trial is not redone, bad requests are refused; perception in the loop (a tracking network
+//! and a volume model fitted on a tiny dataset) renders, streams, estimates and films a
+//! trial; networks that cannot pour are refused.
 
 use liquids_pour::trial::{self, Mode, TrialConfig};
 use liquids_scene::{ContainerKind, SceneConfig, Trajectory};
@@ -19,7 +21,7 @@ fn the_oracle_controller_pours_the_request_and_a_finished_trial_is_kept() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = TrialConfig::new(scene(0.6), Preset::Quick, 60.0, Mode::Oracle);
     let out = dir.path().join("trial");
-    let r = trial::run(&cfg, &out, &mut trial::oracle).unwrap();
+    let r = trial::run(&cfg, &out, &mut trial::Oracle).unwrap();
     eprintln!("{r:#?}");
     assert!(
         r.stopped_at_s.is_some() && r.upright_at_s.is_some(),
@@ -37,7 +39,7 @@ fn the_oracle_controller_pours_the_request_and_a_finished_trial_is_kept() {
     assert!(out.join("sim/sim.json").is_file() && out.join("sim/actions.csv").is_file());
     // Finished: the same trial is read back, not redone.
     let t = std::time::Instant::now();
-    let again = trial::run(&cfg, &out, &mut trial::oracle).unwrap();
+    let again = trial::run(&cfg, &out, &mut trial::Oracle).unwrap();
     assert_eq!(
         (again.frames, again.settings.clone()),
         (r.frames, r.settings.clone())
@@ -51,7 +53,7 @@ fn requests_beyond_the_source_or_not_positive_are_refused_with_the_capacity() {
     let dir = tempfile::tempdir().unwrap();
     for ml in [0.0, -5.0, 5000.0, f64::NAN] {
         let cfg = TrialConfig::new(scene(0.3), Preset::Quick, ml, Mode::Oracle);
-        let e = trial::run(&cfg, &dir.path().join("t"), &mut trial::oracle)
+        let e = trial::run(&cfg, &dir.path().join("t"), &mut trial::Oracle)
             .unwrap_err()
             .to_string();
         assert!(
@@ -81,4 +83,168 @@ fn a_fuller_source_spills_at_a_smaller_tilt() {
             "{source}: {full} {half} {low}"
         );
     }
+}
+
+/// A tracking LSTM-CNN trained 2 iterations (E3, segmented input) on a tiny dataset of 4
+/// sequences seen from `s-level-mid`, half held out: `(dataset, run)` under `dir`.
+fn tiny_tracking_run(dir: &std::path::Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    use liquids_data::{generate, Experiment, Phase, Shard};
+    use liquids_nets::training::{train, Task, TrainConfig};
+    use liquids_nets::ModelKind;
+    let root = dir.join("data");
+    let mut c = liquids_fixtures::dataset();
+    c.sim_seconds = 1.0;
+    c.sequences = 4;
+    c.frames = [20, 28];
+    c.width = 40;
+    c.height = 32;
+    c.negative_share = 0.0;
+    c.test_share = 0.5;
+    c.grid.views = vec!["s-level-mid".into()];
+    generate(&c, &root, Shard::ALL, Phase::All, &mut |_| {}).unwrap();
+    let mut t = TrainConfig::paper(
+        ModelKind::Lstm,
+        Task::Tracking,
+        root.clone(),
+        Experiment::E3,
+    );
+    t.iterations = 2;
+    t.batch = 1;
+    t.unroll = 3;
+    t.bptt = 3;
+    t.checkpoint_every = 10;
+    let run = dir.join("run");
+    train(
+        Some(&t),
+        &run,
+        false,
+        None,
+        &burn::tensor::Device::flex(),
+        &mut |_| {},
+    )
+    .unwrap();
+    (root, run)
+}
+
+#[test]
+fn a_perception_trial_renders_streams_estimates_and_films_the_pour() {
+    use liquids_pour::perception::{open_network, FilterConfig, Perceiver, Watcher};
+    use liquids_pour::trial::PerceptionSettings;
+    use liquids_pour::volume::{self, TrainVolume, VolumeModel};
+    let dir = tempfile::tempdir().unwrap();
+    let (root, run) = tiny_tracking_run(dir.path());
+    let device = burn::tensor::Device::flex();
+    let (net, info) = open_network(&run, &device).unwrap();
+    assert_eq!(info.input.channels(), 4);
+    // The volume model: fitted on the training half, scored on the held-out half.
+    let vol = dir.path().join("vol");
+    let cfg = TrainVolume {
+        dataset: root.clone(),
+        split: None,
+        view: None,
+        ridge: 1e-3,
+    };
+    let mut seen = 0;
+    let model = volume::train(&cfg, &net, &info, &device, &vol, &mut |d, _| seen = d).unwrap();
+    assert_eq!(model.view().to_string(), "s-level-mid");
+    assert_eq!((model.render.width, model.render.height), (40, 32));
+    assert_eq!(seen, model.train.sequences + model.heldout.sequences);
+    assert_eq!(model.heldout.frames, 8 * model.heldout.sequences);
+    assert!(model.heldout.mean_abs_error_ml.is_finite() && model.train.frames > 0);
+    // Read back the same (its floats to the last digit serde_json parses them).
+    let back = VolumeModel::read(&vol).unwrap();
+    assert_eq!(
+        (
+            &back.network,
+            &back.render,
+            &back.features,
+            &back.train_sims
+        ),
+        (
+            &model.network,
+            &model.render,
+            &model.features,
+            &model.train_sims
+        )
+    );
+    let f = vec![0.3; model.features.len()];
+    assert!((back.predict(&f) - model.predict(&f)).abs() <= 1e-9 * (1.0 + model.predict(&f)));
+    let csv = std::fs::read_to_string(vol.join("frames.csv")).unwrap();
+    assert_eq!(
+        csv.lines().count(),
+        1 + model.train.frames + model.heldout.frames
+    );
+    // A perception trial of at most 1 s: rendered, streamed and estimated frame by frame.
+    let mut cfg = TrialConfig::new(scene(0.6), Preset::Quick, 60.0, Mode::Perception);
+    cfg.max_seconds = 1.0;
+    cfg.perception = Some(PerceptionSettings {
+        checkpoint: info.weights.clone(),
+        volume_model: vol.clone(),
+        view: model.view(),
+        filter: FilterConfig::default(),
+    });
+    let sim = cfg.sim_config();
+    let perceiver = Perceiver::new(
+        &net,
+        &info,
+        &model,
+        liquids_scene::Scene::new(cfg.scene).unwrap(),
+        Some(model.view()),
+        FilterConfig::default(),
+        (sim.solver.spacing, sim.fps, sim.frames()),
+        &device,
+    )
+    .unwrap();
+    let out = dir.path().join("trial");
+    let mut watcher = Watcher::new(perceiver, &out, true, cfg.target_ml, sim.fps).unwrap();
+    let r = trial::run(&cfg, &out, &mut watcher).unwrap();
+    assert_eq!((r.mode, r.frames), (Mode::Perception, sim.frames()));
+    let cost = r.cost.unwrap();
+    assert!(
+        cost.perception.rgb_s > 0.0 && cost.perception.network_s > 0.0,
+        "{cost:?}"
+    );
+    assert!(
+        cost.simulate_s > 0.0 && cost.total_s >= cost.simulate_s,
+        "{cost:?}"
+    );
+    let series = std::fs::read_to_string(out.join("series.csv")).unwrap();
+    assert_eq!(series.lines().count(), r.frames + 1);
+    let last: Vec<&str> = series.lines().last().unwrap().split(',').collect();
+    assert!((last[4].parse::<f64>().unwrap() - r.estimated_ml).abs() < 1e-3);
+    // The video: an MP4 with ffmpeg, else its frames.
+    let frames = out.join("pour");
+    assert!(
+        out.join("pour.mp4").is_file()
+            || std::fs::read_dir(&frames).map_or(0, |d| d.count()) == r.frames,
+        "no video in {}",
+        out.display()
+    );
+    assert!(!out.join(".video.frames").exists());
+}
+
+#[test]
+fn networks_that_cannot_pour_are_refused_by_what_they_lack() {
+    use liquids_nets::training::{Task, TrainConfig};
+    use liquids_nets::ModelKind;
+    let dir = tempfile::tempdir().unwrap();
+    for (kind, task, says) in [
+        (ModelKind::Lstm, Task::Detection, "detection network"),
+        (ModelKind::MfCnn, Task::Both, "window model"),
+    ] {
+        let run = dir.path().join(format!("{kind}-{task}"));
+        std::fs::create_dir_all(&run).unwrap();
+        let c = TrainConfig::paper(kind, task, dir.path().into(), liquids_data::Experiment::E4);
+        std::fs::write(run.join("config.json"), serde_json::to_string(&c).unwrap()).unwrap();
+        let e = liquids_pour::perception::open_network(&run, &burn::tensor::Device::flex())
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains(says), "{e}");
+    }
+    let e = liquids_pour::perception::open_network(dir.path(), &burn::tensor::Device::flex())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("config.json"), "{e}");
 }

@@ -29,7 +29,9 @@ pub use bvh::Bvh;
 pub use camera::{Camera, View};
 pub use labels::{Label, Target};
 pub use ray::Ray;
-pub use sequence::{render_sequence, RenderConfig, RenderMeta, RenderReport};
+pub use sequence::{
+    render_sequence, LiveRenderer, LiveTiming, RenderConfig, RenderMeta, RenderReport,
+};
 pub use sequence_dir::{frame_file, SequenceDir};
 pub use surface::{Kernels, SurfaceConfig};
 pub use thermal::{CalibrationBoard, ThermalConfig};

@@ -249,6 +249,17 @@ impl ControlledPour {
         (self.tilt, self.rate)
     }
 
+    /// The containers' poses now.
+    pub fn poses(&self) -> liquids_scene::FramePoses {
+        liquids_scene::FramePoses {
+            frame: self.frame,
+            time_s: self.time_s(),
+            tilt_deg: self.tilt,
+            source: self.scene.source_pose_at(self.tilt),
+            target: self.scene.target_pose(),
+        }
+    }
+
     /// The particles' positions now (m, world).
     pub fn positions(&self) -> &[Vec3] {
         &self.fluid.x

@@ -785,8 +785,9 @@ fn train_device_wgpu_trains_like_flex_or_says_how_to_build_it() {
         .is_file());
 }
 
-/// `liquids pour`: perception mode is refused until it exists, saying so; a request above the
-/// source's content is refused with the content; nothing is written.
+/// `liquids pour`: perception without a network and a volume model is refused, saying what
+/// it needs; so is a detection network; a request above the source's content is refused with
+/// the content; nothing is written.
 #[test]
 fn pour_refuses_what_it_cannot_do_and_says_why() {
     let dir = tempfile::tempdir().unwrap();
@@ -796,7 +797,37 @@ fn pour_refuses_what_it_cannot_do_and_says_why() {
         None,
     );
     assert!(
-        !o.status.success() && stderr(&o).contains("--oracle"),
+        !o.status.success()
+            && stderr(&o).contains("--oracle")
+            && stderr(&o).contains("--volume-model"),
+        "{}",
+        stderr(&o)
+    );
+    let run = dir.path().join("detector");
+    std::fs::create_dir_all(&run).unwrap();
+    let c = liquids_nets::training::TrainConfig::paper(
+        liquids_nets::ModelKind::Lstm,
+        liquids_nets::training::Task::Detection,
+        dir.path().into(),
+        liquids_data::Experiment::E1,
+    );
+    std::fs::write(run.join("config.json"), serde_json::to_string(&c).unwrap()).unwrap();
+    let o = liquids(
+        &[
+            "pour",
+            "--target-ml",
+            "50",
+            "--checkpoint",
+            run.to_str().unwrap(),
+            "--volume-model",
+            dir.path().join("vol").to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(
+        !o.status.success() && stderr(&o).contains("a detection network"),
         "{}",
         stderr(&o)
     );

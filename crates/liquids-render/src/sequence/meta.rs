@@ -32,6 +32,15 @@ pub struct RenderMeta {
     pub legend: Legend,
 }
 
+impl RenderMeta {
+    /// Reads the `meta.json` of the sequence directory `dir`.
+    pub fn read(dir: &std::path::Path) -> crate::Result<RenderMeta> {
+        let path = crate::SequenceDir::new(dir).meta();
+        let text = std::fs::read_to_string(&path).map_err(crate::io_err(&path))?;
+        serde_json::from_str(&text).map_err(|source| crate::Error::Json { path, source })
+    }
+}
+
 /// Texture names of a sequence.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TextureNames {

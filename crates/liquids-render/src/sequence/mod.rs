@@ -6,6 +6,7 @@
 
 mod assets;
 mod config;
+mod live;
 mod meta;
 
 mod output;
@@ -30,6 +31,7 @@ use std::time::Instant;
 pub use assets::{export_scene, SceneAssets};
 use assets::{open_sim, sim_err, SimInput};
 pub use config::{parse_frames, parse_reflectivity, parse_size, RenderConfig};
+pub use live::{LiveRenderer, LiveTiming};
 pub use meta::{Legend, RenderMeta, RenderReport, TextureNames, ThermalMeta, Timing};
 pub use output::write_frame;
 use output::{make_preview, write_rendered, write_thermal_rig, Rendered};

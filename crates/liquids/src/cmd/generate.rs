@@ -11,7 +11,7 @@ use crate::progress::bar;
 
 #[derive(Parser)]
 pub struct Args {
-    /// `quick`, `paper`, or a TOML file (see `--print-preset`).
+    /// `quick`, `standard`, `pour`, `paper`, or a TOML file (see `--print-preset`).
     #[arg(long, default_value = "quick")]
     preset: String,
     /// Print the preset's TOML (a starting point for your own) and exit.

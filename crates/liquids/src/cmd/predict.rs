@@ -3,11 +3,10 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use burn::tensor::Tensor;
 use clap::Parser;
 use liquids_eval::visual;
-use liquids_nets::inference::{image_tensor, LstmStream, MfStream};
-use liquids_nets::{checkpoint, npy, ModelKind, Net};
+use liquids_nets::inference::{image_tensor, Streamer};
+use liquids_nets::{checkpoint, npy, ModelKind};
 
 #[derive(Parser)]
 pub struct Args {
@@ -101,35 +100,15 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
         std::fs::create_dir_all(&video_frames)
             .with_context(|| format!("creating {}", video_frames.display()))?;
     }
-    let mut lstm = match &net {
-        Net::Lstm(m) => Some(LstmStream::new(m)),
-        _ => None,
-    };
-    let mut mf = match &net {
-        Net::MfCnn(m) => Some(MfStream::new(m)),
-        _ => None,
-    };
+    let mut stream = Streamer::new(&net);
     for (k, f) in frames.iter().enumerate() {
         let img = image::open(f)
             .with_context(|| format!("reading {}", f.display()))?
             .to_rgb8();
         let (w, h) = (img.width() as usize, img.height() as usize);
-        let n = w * h;
         let v = liquids_data::reader::rgb_to_chw(&img);
         let x = image_tensor(&cfg, 3, h, w, v, &dev).with_context(|| f.display().to_string())?;
-        let logits: Tensor<4> = match (&net, &mut lstm, &mut mf) {
-            (Net::Cnn(m), _, _) => m.forward(x),
-            (_, Some(s), _) => s.push(x),
-            (_, _, Some(s)) => s.push(x),
-            _ => unreachable!(),
-        };
-        let l = logits
-            .to_data()
-            .try_to_vec::<f32>()
-            .context("reading logits")?;
-        let p: Vec<f32> = (0..n)
-            .map(|i| 1.0 / (1.0 + (l[i] - l[n + i]).exp()))
-            .collect();
+        let (l, p) = stream.push(x).with_context(|| f.display().to_string())?;
         let prob: Vec<u8> = p.iter().map(|v| (255.0 * v).round() as u8).collect();
         let name = f
             .file_stem()
