@@ -408,28 +408,33 @@ pub fn scatter_figure(
     let mut f = Figure::new(w as u32, h as u32, [255; 3]);
     f.text(w / 2.0, 24.0, title, Anchor::Middle, black);
     let pts = groups.iter().flat_map(|g| g.1.iter());
-    let x_max = pts.clone().map(|p| p[0]).fold(0.0f64, f64::max).max(1e-9) * 1.1;
-    let y_max = pts.map(|p| p[1].abs()).fold(0.0f64, f64::max).max(1e-9) * 1.15;
+    let x_data = pts.clone().map(|p| p[0]).fold(0.0f64, f64::max).max(1e-9);
+    let y_data = pts.map(|p| p[1].abs()).fold(0.0f64, f64::max).max(1e-9);
+    // Round ticks: a step of 1, 2, 2.5 or 5 times a power of ten, the axes whole steps.
+    let (x_step, y_step) = (nice_step(x_data / 4.0), nice_step(y_data / 3.0));
+    let x_max = x_step * (x_data * 1.05 / x_step).ceil();
+    let y_max = y_step * (y_data * 1.1 / y_step).ceil();
     let at = move |x: f64, y: f64| {
         [
             l + (x / x_max).clamp(0.0, 1.0) * pw,
             t + (0.5 - 0.5 * (y / y_max).clamp(-1.0, 1.0)) * ph,
         ]
     };
-    for k in 0..=4 {
-        let v = k as f64 / 4.0;
-        let gy = crisp(t + v * ph);
-        f.line([l, gy], [l + pw, gy], 1.0, grey);
-        f.text(
-            l - 6.0,
-            gy + 4.0,
-            &tick((1.0 - 2.0 * v) * y_max),
-            Anchor::End,
-            black,
-        );
-        let gx = crisp(l + v * pw);
+    let (nx, ny) = (
+        (x_max / x_step).round() as i64,
+        (y_max / y_step).round() as i64,
+    );
+    for k in 0..=nx {
+        let x = k as f64 * x_step;
+        let gx = crisp(at(x, 0.0)[0]);
         f.line([gx, t], [gx, t + ph], 1.0, grey);
-        f.text(gx, t + ph + 18.0, &tick(v * x_max), Anchor::Middle, black);
+        f.text(gx, t + ph + 18.0, &tick(x), Anchor::Middle, black);
+    }
+    for k in -ny..=ny {
+        let y = k as f64 * y_step;
+        let gy = crisp(at(0.0, y)[1]);
+        f.line([l, gy], [l + pw, gy], 1.0, grey);
+        f.text(l - 6.0, gy + 4.0, &tick(y), Anchor::End, black);
     }
     f.line(at(0.0, 0.0), at(x_max, 0.0), 1.0, black);
     f.frame(l, t, pw, ph, black);
@@ -453,6 +458,16 @@ pub fn scatter_figure(
         f.text(l + 36.0, y + 4.0, name, Anchor::Start, black);
     }
     f
+}
+
+/// The smallest of 1, 2, 2.5 and 5 times a power of ten that is at least `v` (> 0).
+fn nice_step(v: f64) -> f64 {
+    let p = 10f64.powf(v.log10().floor());
+    [1.0, 2.0, 2.5, 5.0, 10.0]
+        .into_iter()
+        .map(|m| m * p)
+        .find(|&s| s >= v * (1.0 - 1e-12))
+        .unwrap_or(10.0 * p)
 }
 
 /// A tick label: up to three significant digits.

@@ -52,11 +52,10 @@ pub fn plan(
             cfg.seed = i as u64;
             cfg.perception = perception.clone();
             cfg.validate()?;
-            let name = match mode {
-                Mode::Oracle => "oracle",
-                Mode::Perception => "perception",
-            };
-            out.push((cfg, dir.join("trials").join(format!("{i:03}")).join(name)));
+            out.push((
+                cfg,
+                dir.join("trials").join(format!("{i:03}")).join(mode.name()),
+            ));
         }
     }
     Ok(out)
@@ -143,12 +142,12 @@ pub fn write_summary(dir: &Path, summary: &Summary) -> Result<()> {
         .modes
         .iter()
         .map(|m| {
-            let name = match m.mode {
-                Mode::Oracle => "oracle",
-                Mode::Perception => "perception",
-            };
             (
-                format!("{name}: mean |error| {:.1} ml", m.mean_abs_error_ml),
+                format!(
+                    "{}: mean |error| {:.1} ml",
+                    m.mode.name(),
+                    m.mean_abs_error_ml
+                ),
                 summary
                     .trials
                     .iter()

@@ -184,6 +184,41 @@ impl EstimateFilter {
     }
 }
 
+/// What the network of input `input` sees of a frame: the colour image `rgb` (needed for
+/// RGB input) or the label image `labels` made the segmented map, as a `[1, C, H, W]`
+/// tensor, and the map size `(W, H)` of its output.
+pub fn network_input(
+    input: Input,
+    rgb: Option<&RgbImage>,
+    labels: &image::RgbaImage,
+    device: &Device,
+) -> Result<(Tensor<4>, (usize, usize))> {
+    let (values, (w, h)) = match (input, rgb) {
+        (Input::Rgb, Some(rgb)) => {
+            if rgb.dimensions() != labels.dimensions() {
+                return Err(Error::Request(format!(
+                    "a {:?} colour frame with {:?} labels",
+                    rgb.dimensions(),
+                    labels.dimensions()
+                )));
+            }
+            (liquids_data::reader::rgb_to_chw(rgb), rgb.dimensions())
+        }
+        (Input::Rgb, None) => {
+            return Err(Error::Request(
+                "an RGB network needs the colour frame".into(),
+            ))
+        }
+        (Input::Segmented { width, height }, _) => (
+            liquids_data::reader::segmented(labels, width, height),
+            (width, height),
+        ),
+    };
+    let (w, h) = (w as usize, h as usize);
+    let x = Tensor::<4>::from_data(TensorData::new(values, [1, input.channels(), h, w]), device);
+    Ok((x, (w, h)))
+}
+
 /// Seconds one frame of perception took, by stage.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PerceptionTiming {
@@ -200,13 +235,35 @@ pub struct PerceptionTiming {
 }
 
 impl PerceptionTiming {
+    fn stages_mut(&mut self) -> [&mut f64; 5] {
+        [
+            &mut self.surface_s,
+            &mut self.rgb_s,
+            &mut self.labels_s,
+            &mut self.network_s,
+            &mut self.estimate_s,
+        ]
+    }
+
     /// Adds `o`'s seconds.
     pub fn add(&mut self, o: &PerceptionTiming) {
-        self.surface_s += o.surface_s;
-        self.rgb_s += o.rgb_s;
-        self.labels_s += o.labels_s;
-        self.network_s += o.network_s;
-        self.estimate_s += o.estimate_s;
+        let mut o = *o;
+        for (a, b) in self.stages_mut().into_iter().zip(o.stages_mut()) {
+            *a += *b;
+        }
+    }
+
+    /// Every stage's seconds times `f`.
+    pub fn scaled(mut self, f: f64) -> PerceptionTiming {
+        for v in self.stages_mut() {
+            *v *= f;
+        }
+        self
+    }
+
+    /// All stages' seconds.
+    pub fn total_s(&self) -> f64 {
+        self.surface_s + self.rgb_s + self.labels_s + self.network_s + self.estimate_s
     }
 }
 
@@ -255,11 +312,8 @@ impl<'a> Perceiver<'a> {
         if let Some(v) = view {
             render.view = v;
         }
-        let camera = render
-            .view
-            .camera(scene.focus(), render.width, render.height);
-        let region = volume::target_region(&scene, &camera);
         let renderer = LiveRenderer::new(scene, &render, spacing, fps, max_frames)?;
+        let region = volume::target_region(renderer.scene(), renderer.camera());
         Ok(Perceiver {
             renderer,
             stream: Streamer::new(net),
@@ -287,18 +341,7 @@ impl<'a> Perceiver<'a> {
         let labels =
             image::RgbaImage::from_raw(w, h, img.labels.iter().flatten().copied().collect())
                 .ok_or_else(|| Error::Request("a label image of the wrong size".into()))?;
-        let (values, (iw, ih)) = match self.input {
-            Input::Rgb => (liquids_data::reader::rgb_to_chw(&rgb), (w, h)),
-            Input::Segmented { width, height } => (
-                liquids_data::reader::segmented(&labels, width, height),
-                (width, height),
-            ),
-        };
-        let (iw, ih) = (iw as usize, ih as usize);
-        let x = Tensor::<4>::from_data(
-            TensorData::new(values, [1, self.input.channels(), ih, iw]),
-            &self.device,
-        );
+        let (x, (iw, ih)) = network_input(self.input, Some(&rgb), &labels, &self.device)?;
         let (_, probability) = self.stream.push(x)?;
         let t1 = Instant::now();
         let source = volume::source_mask(&labels, iw, ih, volume::SOURCE_GROW_PX);
@@ -528,7 +571,7 @@ impl crate::trial::Estimator for Watcher<'_> {
         (self.spent, self.video_s)
     }
 
-    fn finish(&mut self, out: &Path, _target_ml: f64) -> Result<()> {
+    fn finish(&mut self, out: &Path) -> Result<()> {
         let Some(dir) = self.frames_dir.take() else {
             return Ok(());
         };

@@ -35,6 +35,16 @@ pub enum Mode {
     Perception,
 }
 
+impl Mode {
+    /// Its name, as in `pour.json`: `oracle`, `perception`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Oracle => "oracle",
+            Mode::Perception => "perception",
+        }
+    }
+}
+
 /// Everything that determines a trial.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -193,7 +203,7 @@ pub trait Estimator {
     }
     /// After the last frame, before the result is written: what the estimator writes into
     /// the trial's directory `out` (a video).
-    fn finish(&mut self, _out: &Path, _target_ml: f64) -> Result<()> {
+    fn finish(&mut self, _out: &Path) -> Result<()> {
         Ok(())
     }
 }
@@ -331,31 +341,16 @@ pub fn run(cfg: &TrialConfig, out: &Path, estimator: &mut dyn Estimator) -> Resu
     let v = pour.volumes();
     let frames = pour.frame() + 1;
     pour.finish()?;
-    estimator.finish(out, cfg.target_ml)?;
+    estimator.finish(out)?;
     let (perception, video_s) = estimator.spent();
     let total_s = started.elapsed().as_secs_f64();
     let n = frames as f64;
-    let mut per_frame = perception;
-    for v in [
-        &mut per_frame.surface_s,
-        &mut per_frame.rgb_s,
-        &mut per_frame.labels_s,
-        &mut per_frame.network_s,
-        &mut per_frame.estimate_s,
-    ] {
-        *v /= n;
-    }
-    let spent_perceiving = perception.surface_s
-        + perception.rgb_s
-        + perception.labels_s
-        + perception.network_s
-        + perception.estimate_s;
     let cost = FrameCost {
         frames,
         simulate_s: simulate_s / n,
-        perception: per_frame,
+        perception: perception.scaled(1.0 / n),
         video_s: video_s / n,
-        other_s: (total_s - simulate_s - spent_perceiving - video_s).max(0.0) / n,
+        other_s: (total_s - simulate_s - perception.total_s() - video_s).max(0.0) / n,
         total_s: total_s / n,
     };
     let result = PourResult {

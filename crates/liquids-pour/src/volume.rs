@@ -38,8 +38,8 @@
 
 use std::path::{Path, PathBuf};
 
-use burn::tensor::{Device, Tensor, TensorData};
-use liquids_data::reader::{load_frame, Dataset};
+use burn::tensor::Device;
+use liquids_data::reader::{Dataset, Input};
 use liquids_data::{Experiment, Part};
 use liquids_nets::inference::Streamer;
 use liquids_render::{Camera, RenderConfig, RenderMeta, View};
@@ -431,6 +431,14 @@ struct Row {
     added_ml: f64,
 }
 
+/// The image at `path`.
+fn decode(path: &Path) -> Result<image::DynamicImage> {
+    image::open(path).map_err(|e| Error::Format {
+        path: path.to_path_buf(),
+        what: e.to_string(),
+    })
+}
+
 /// Fits a volume model on `cfg.dataset` with the network `net` (described by `info`), writes
 /// `out/volume.json` and `out/frames.csv`, and returns it. `progress(done, total)` after each
 /// sequence.
@@ -444,7 +452,7 @@ pub fn train(
 ) -> Result<VolumeModel> {
     let ds = Dataset::open(&cfg.dataset)?;
     let split = cfg.split.unwrap_or(info.split);
-    let (input, truth) = liquids_nets::training::task_io(info.task);
+    let input = info.input;
     let metas = |part: Part| -> Result<Vec<(String, PathBuf, RenderMeta)>> {
         ds.split(split, part)
             .into_iter()
@@ -523,31 +531,29 @@ pub fn train(
                 .map(|q| meta.frames[0] + (q * n / 4).min(n - 1))
                 .collect();
             let mut panels = Vec::new();
+            let ml = |k: usize| {
+                volumes
+                    .get(k)
+                    .map(|v| v.target_ml)
+                    .ok_or_else(|| Error::Format {
+                        path: sim_dir.join("volumes.csv"),
+                        what: format!("no frame {k}, sequence {id} renders it"),
+                    })
+            };
+            let first_ml = ml(meta.frames[0])?;
+            let seq = liquids_render::SequenceDir::new(dir);
             for k in meta.frames[0]..meta.frames[1] {
-                let f = load_frame(dir, k, input, truth)?;
-                let (w, h) = (f.width as usize, f.height as usize);
-                let x =
-                    Tensor::<4>::from_data(TensorData::new(f.input, [1, f.channels, h, w]), device);
+                let labels = decode(&seq.labels(k))?.to_rgba8();
+                let rgb = match input {
+                    Input::Rgb => Some(decode(&seq.rgb(k))?.to_rgb8()),
+                    Input::Segmented { .. } => None,
+                };
+                let (x, (w, h)) =
+                    crate::perception::network_input(input, rgb.as_ref(), &labels, device)?;
                 let (_, prob) = stream.push(x)?;
                 if part == Part::Test && shown.contains(&k) {
                     panels.push((k, prob.clone(), (w, h)));
                 }
-                let ml = |k: usize| {
-                    volumes
-                        .get(k)
-                        .map(|v| v.target_ml)
-                        .ok_or_else(|| Error::Format {
-                            path: sim_dir.join("volumes.csv"),
-                            what: format!("no frame {k}, sequence {id} renders it"),
-                        })
-                };
-                let lp = liquids_render::SequenceDir::new(dir).labels(k);
-                let labels = image::open(&lp)
-                    .map_err(|e| Error::Format {
-                        path: lp.clone(),
-                        what: e.to_string(),
-                    })?
-                    .to_rgba8();
                 let source = source_mask(&labels, w, h, SOURCE_GROW_PX);
                 for (s, v) in sums.iter_mut().zip(features(&prob, w, h, &region, &source)) {
                     *s += v * dt;
@@ -559,7 +565,7 @@ pub fn train(
                     sums: sums.to_vec(),
                     pixels: liquid_pixels(&prob, w, h, &region),
                     truth_ml: ml(k)?,
-                    added_ml: ml(k)? - ml(meta.frames[0])?,
+                    added_ml: ml(k)? - first_ml,
                 });
             }
             if !panels.is_empty() {
@@ -649,12 +655,7 @@ pub fn train(
         let mut row = Vec::new();
         for (k, prob, size) in panels {
             let p = liquids_render::SequenceDir::new(dir).rgb(*k);
-            let rgb = image::open(&p)
-                .map_err(|e| Error::Format {
-                    path: p.clone(),
-                    what: e.to_string(),
-                })?
-                .to_rgb8();
+            let rgb = decode(&p)?.to_rgb8();
             let mut panel = crate::perception::heat_panel(&rgb, prob, *size, region);
             let r = rows
                 .iter()

@@ -73,6 +73,11 @@ impl LiveRenderer {
         })
     }
 
+    /// The scene.
+    pub fn scene(&self) -> &Scene {
+        &self.assets.scene
+    }
+
     /// The camera.
     pub fn camera(&self) -> &Camera {
         &self.camera

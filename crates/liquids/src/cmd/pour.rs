@@ -232,8 +232,8 @@ fn run_trial(
         fn spent(&self) -> (perception::PerceptionTiming, f64) {
             self.inner.spent()
         }
-        fn finish(&mut self, out: &Path, target_ml: f64) -> liquids_pour::Result<()> {
-            self.inner.finish(out, target_ml)
+        fn finish(&mut self, out: &Path) -> liquids_pour::Result<()> {
+            self.inner.finish(out)
         }
     }
     let r = match (cfg.mode, watching) {
