@@ -344,7 +344,7 @@ impl<'a> Perceiver<'a> {
         let (x, (iw, ih)) = network_input(self.input, Some(&rgb), &labels, &self.device)?;
         let (_, probability) = self.stream.push(x)?;
         let t1 = Instant::now();
-        let source = volume::source_mask(&labels, iw, ih, volume::SOURCE_GROW_PX);
+        let source = volume::source_mask(&labels, iw, ih, self.estimator.model().source_grow_px);
         let raw_ml = self
             .estimator
             .push(&probability, (iw, ih), &self.region, &source);

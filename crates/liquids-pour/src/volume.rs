@@ -14,11 +14,14 @@
 //! squared; a sheet's as the width); their sums over the frames so far, times the frame
 //! time, are mapped to millilitres by a ridge regression without intercept (no inflow, no
 //! volume) and with non-negative weights (no stream flows backwards) on features scaled to
-//! unit RMS. It is fitted on the training part of a dataset's
-//! sequences against the liquid added to the target since each sequence's first frame (the
+//! unit RMS. It is fitted on controlled pours ([`TrainVolume::pours`]: oracle trials on the
+//! scenes of a dataset's training simulations, rendered as their sequences are; the thin,
+//! regulated stream a closed-loop pour makes, which a fast trajectory's thick one does not
+//! read like) against the liquid added to the target since each pour's first frame (the
 //! particle count in the target's cavity times the particle volume, `volumes.csv`,
-//! [`liquids_sim::volumes`]; the `pour` dataset's sequences start upright with the target
-//! empty, as a pour does), and scored on its held-out part.
+//! [`liquids_sim::volumes`]), and scored on the pours of the held-out simulations' scenes,
+//! on the dataset's sequences (the `pour` dataset's start upright with the target empty, as
+//! a pour does), and on every pour with its container pair left out of the fit.
 //!
 //! The baseline beside it counts the pixels over 0.5 in the whole region, frame by frame,
 //! and scales them by one factor fitted by least squares on the same training frames: the
@@ -29,11 +32,13 @@
 //! ```text
 //! VOLRUN/volume.json     the model (VolumeModel): the network it reads, the render settings
 //!                        and view of its data, the regression, the fit's figures
-//! VOLRUN/frames.csv      every frame it was fitted and scored on: part, sequence, frame,
-//!                        truth_ml, estimate_ml, baseline_ml
-//! VOLRUN/heldout/SEQ.png each held-out sequence at a quarter, half, three quarters and the
-//!                        end of its frames: the network's heatmap over the colour frame, the
-//!                        region outlined, the truth and the estimate
+//! VOLRUN/frames.csv      every frame it was fitted and scored on: part, kind (sequence or
+//!                        pour), sequence, frame, truth_ml, estimate_ml, baseline_ml
+//! VOLRUN/pours/NNN/      the controlled pours: trial directories (liquids_pour::trial), each
+//!                        rendered into seq/ (a sequence directory)
+//! VOLRUN/heldout/SEQ.png each held-out sequence and pour at a quarter, half, three quarters
+//!                        and the end of its frames: the network's heatmap over the colour
+//!                        frame, the region outlined, the truth and the estimate
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -50,7 +55,7 @@ use crate::perception::NetworkInfo;
 use crate::{Error, Result};
 
 /// Format of `volume.json`.
-pub const FORMAT: &str = "liquids-volume-model/1";
+pub const FORMAT: &str = "liquids-volume-model/2";
 
 /// Horizontal bands of the target's region, top to bottom.
 pub const BANDS: usize = 6;
@@ -124,11 +129,14 @@ pub fn feature_names() -> Vec<String> {
         .to_vec()
 }
 
-/// How far (pixels of the network's map) the source's silhouette is grown before it is left
-/// out of the inflow band: the network's map blurs the liquid inside the source over its
-/// edge by about this much (measured: with 1 pixel, a cup above a wide target read 30-50 ml
-/// of inflow before it poured).
-pub const SOURCE_GROW_PX: usize = 3;
+/// How far (pixels of the network's map) the source's silhouette is grown, by default, before
+/// it is left out of the inflow band: the network's map blurs the liquid inside the source
+/// over its edge by about this much. Measured on controlled pours, each container pair
+/// scored by a model fitted on the other pairs (the figure `liquids pour train-volume`
+/// reports as `cross_pair`): 3 px read 23.0 ml per frame, 7 px 8.3, 12 px 6.2; from a dump
+/// of the same features, 5 px 12.8, 9 px 6.9, 16 px 8.9 and 20 px 24.7 (the stream itself is
+/// masked then). `docs/results/pour/`.
+pub const SOURCE_GROW_PX: usize = 12;
 
 /// Where the source container is in a `w x h` map (row-major), from the label image
 /// `labels` (its cup channel: the source's whole silhouette, seen or not; the robot knows
@@ -195,6 +203,24 @@ pub struct FitFigures {
     pub baseline_mean_abs_error_ml: f64,
     /// Mean of the truth (ml), for scale.
     pub mean_truth_ml: f64,
+    /// Mean over the sequences of |estimate - truth| at their last frame (ml): what a pour
+    /// that stops on the estimate is off by.
+    #[serde(default)]
+    pub end_abs_error_ml: f64,
+}
+
+/// The figures on one kind of sequence (the dataset's, or the controlled pours).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct KindFigures {
+    /// Those of the training part.
+    pub train: FitFigures,
+    /// Those held out.
+    pub heldout: FitFigures,
+    /// Controlled pours: every pour, each scored by the same regression fitted without its
+    /// container pair (source and target), the error on a pair never seen, as a bench's
+    /// trials are.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cross_pair: Option<FitFigures>,
 }
 
 /// A fitted volume model (`volume.json`).
@@ -221,12 +247,22 @@ pub struct VolumeModel {
     pub weights: Vec<f64>,
     /// Ridge penalty, per training frame.
     pub ridge: f64,
+    /// What the regression was fitted on.
+    pub fit_on: FitOn,
+    /// How far the source's silhouette is grown before it is left out (pixels of the
+    /// network's map).
+    pub source_grow_px: usize,
     /// The baseline: ml per liquid pixel of the network's map.
     pub baseline_ml_per_pixel: f64,
-    /// The fit on the training part.
+    /// The fit on the training part (the dataset's sequences and the pours).
     pub train: FitFigures,
     /// The same model on the held-out part.
     pub heldout: FitFigures,
+    /// The same on the dataset's sequences alone.
+    pub sequences: KindFigures,
+    /// The same on the controlled pours alone (absent when none were made).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pours: Option<KindFigures>,
 }
 
 impl VolumeModel {
@@ -244,6 +280,27 @@ impl VolumeModel {
             .map(|((v, s), w)| v / s * w)
             .sum();
         z.max(0.0)
+    }
+
+    /// A fitted frame's estimate of the liquid in the target: the liquid added, plus what
+    /// the target held at its sequence's first frame (nothing in a `pour` dataset).
+    fn estimate(&self, r: &Row) -> f64 {
+        self.predict(&r.sums) + (r.truth_ml - r.added_ml)
+    }
+
+    /// A fitted frame, scored.
+    fn scored<'r>(&self, r: &'r Row) -> Scored<'r> {
+        Scored {
+            sequence: &r.sequence,
+            estimate_ml: self.estimate(r),
+            baseline_ml: self.baseline(r.pixels),
+            truth_ml: r.truth_ml,
+        }
+    }
+
+    /// The figures of the frames `rows` (their sequences in order, frames in order).
+    fn figures(&self, rows: &[&Row]) -> FitFigures {
+        figures(&rows.iter().map(|r| self.scored(r)).collect::<Vec<_>>())
     }
 
     /// The baseline's millilitres from a pixel count.
@@ -282,6 +339,37 @@ impl VolumeModel {
         })?;
         crate::write_atomic(&path, &json)
     }
+}
+
+/// One frame's estimate, the baseline's and the truth (ml).
+struct Scored<'r> {
+    sequence: &'r str,
+    estimate_ml: f64,
+    baseline_ml: f64,
+    truth_ml: f64,
+}
+
+/// The figures of the frames `scored` (their sequences in order, frames in order).
+fn figures(scored: &[Scored]) -> FitFigures {
+    let n = scored.len().max(1) as f64;
+    let mut fig = FitFigures {
+        frames: scored.len(),
+        ..Default::default()
+    };
+    for (i, s) in scored.iter().enumerate() {
+        fig.mean_abs_error_ml += (s.estimate_ml - s.truth_ml).abs() / n;
+        fig.baseline_mean_abs_error_ml += (s.baseline_ml - s.truth_ml).abs() / n;
+        fig.mean_truth_ml += s.truth_ml / n;
+        if scored
+            .get(i + 1)
+            .is_none_or(|next| next.sequence != s.sequence)
+        {
+            fig.sequences += 1;
+            fig.end_abs_error_ml += (s.estimate_ml - s.truth_ml).abs();
+        }
+    }
+    fig.end_abs_error_ml /= fig.sequences.max(1) as f64;
+    fig
 }
 
 /// Solves the symmetric positive-definite system `a x = b` (`n x n`, row-major) by Cholesky.
@@ -387,8 +475,13 @@ impl<'a> VolumeEstimator<'a> {
         }
     }
 
+    /// The model it runs.
+    pub fn model(&self) -> &'a VolumeModel {
+        self.model
+    }
+
     /// The estimate (ml added since the first frame) after the next frame's map, the source
-    /// at `source` ([`source_mask`]).
+    /// at `source` ([`source_mask`], grown by the model's `source_grow_px`).
     pub fn push(
         &mut self,
         prob: &[f32],
@@ -415,11 +508,163 @@ pub struct TrainVolume {
     pub view: Option<View>,
     /// Ridge penalty per frame.
     pub ridge: f64,
+    /// Controlled pours (the oracle controller, [`crate::trial`]) made for the fit and its
+    /// scoring, on the scenes of the dataset's simulations in turn: the pours a perception
+    /// trial makes (a thin, regulated stream), which the dataset's fixed trajectories do not
+    /// show.
+    pub pours: usize,
+    /// Longest controlled pour (s).
+    pub pour_max_seconds: f64,
+    /// What the regression is fitted on (both are scored).
+    pub fit_on: FitOn,
+    /// How far the source's silhouette is grown (pixels of the network's map,
+    /// [`SOURCE_GROW_PX`]).
+    pub source_grow_px: usize,
+}
+
+impl TrainVolume {
+    /// The defaults on `dataset`: 12 controlled pours of at most 20 s, fitted on them.
+    pub fn new(dataset: PathBuf) -> TrainVolume {
+        TrainVolume {
+            dataset,
+            split: None,
+            view: None,
+            ridge: 1e-3,
+            pours: 12,
+            pour_max_seconds: 20.0,
+            fit_on: FitOn::Pours,
+            source_grow_px: SOURCE_GROW_PX,
+        }
+    }
+}
+
+liquids_scene::cli_names!(FitOn, "volume-model fit", {
+    Pours => "pours",
+    Sequences => "sequences",
+    Both => "both",
+});
+
+/// What a volume model's regression is fitted on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FitOn {
+    /// The controlled pours (measured best for pouring: the streams a pour makes).
+    Pours,
+    /// The dataset's sequences (fixed trajectories).
+    Sequences,
+    /// Both.
+    Both,
+}
+
+impl FitOn {
+    /// Every choice, for the CLI.
+    pub const ALL: [FitOn; 3] = [FitOn::Pours, FitOn::Sequences, FitOn::Both];
+
+    fn takes(self, kind: Kind) -> bool {
+        match self {
+            FitOn::Pours => kind == Kind::Pour,
+            FitOn::Sequences => kind == Kind::Sequence,
+            FitOn::Both => true,
+        }
+    }
+}
+
+/// The requests of the controlled pours of a fit, in turn (ml).
+pub const POUR_REQUESTS_ML: [f64; 3] = [50.0, 100.0, 150.0];
+
+/// One controlled pour of a fit.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlannedPour {
+    /// The part of its simulation's scene in the split.
+    pub part: Part,
+    /// The trial (oracle mode).
+    pub trial: crate::trial::TrialConfig,
+    /// How it is rendered: as its scene's first sequence of the view, every frame.
+    pub render: RenderConfig,
+}
+
+/// The controlled pours of a fit: pour `i` is from the scene (source, target, fill) of the
+/// `i mod S`-th of the `S` simulations of the sequences (training ones first), in that
+/// simulation's part, requesting `POUR_REQUESTS_ML[(i + i / S) mod 3]` (at most 80 % of the
+/// source's content, in whole ml), seed `1000 + i`.
+fn pour_plan(
+    cfg: &TrainVolume,
+    train: &[(String, PathBuf, RenderMeta)],
+    test: &[(String, PathBuf, RenderMeta)],
+) -> Result<Vec<PlannedPour>> {
+    let mut sims: Vec<(Part, &RenderMeta)> = Vec::new();
+    for (part, seqs) in [(Part::Train, train), (Part::Test, test)] {
+        for (_, _, m) in seqs {
+            if !sims.iter().any(|(_, s)| s.sim_id == m.sim_id) {
+                sims.push((part, m));
+            }
+        }
+    }
+    let n = sims.len();
+    if n == 0 {
+        return Ok(Vec::new());
+    }
+    (0..cfg.pours)
+        .map(|i| {
+            let (part, meta) = sims[i % n];
+            let request = POUR_REQUESTS_ML[(i + i / n) % POUR_REQUESTS_ML.len()];
+            let mut trial = crate::trial::TrialConfig::new(
+                meta.sim_config.scene,
+                meta.sim_config.preset,
+                request,
+                crate::trial::Mode::Oracle,
+            );
+            // Whole millilitres: a request read back from `pour.json` is then the same.
+            trial.target_ml = request.min((0.8 * trial.content_ml()?).floor());
+            trial.seed = 1000 + i as u64;
+            trial.max_seconds = cfg.pour_max_seconds;
+            trial.validate()?;
+            let mut render = meta.config.clone();
+            render.frames = None;
+            Ok(PlannedPour {
+                part,
+                trial,
+                render,
+            })
+        })
+        .collect()
+}
+
+/// Where a fitted sequence comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    /// A dataset's sequence (a fixed trajectory).
+    Sequence,
+    /// A controlled pour ([`TrainVolume::pours`]).
+    Pour,
+}
+
+impl Kind {
+    fn name(self) -> &'static str {
+        match self {
+            Kind::Sequence => "sequence",
+            Kind::Pour => "pour",
+        }
+    }
+}
+
+/// A sequence to fit or score on.
+struct Item {
+    part: Part,
+    kind: Kind,
+    id: String,
+    seq_dir: PathBuf,
+    sim_dir: PathBuf,
+    meta: RenderMeta,
 }
 
 /// One frame's measures.
+#[derive(Clone)]
 struct Row {
     part: Part,
+    kind: Kind,
+    /// The container pair, `source>target`.
+    pair: String,
     sequence: String,
     frame: usize,
     /// The features' running sums times the frame time.
@@ -507,7 +752,42 @@ pub fn train(
         r.frames = None;
         r
     };
-    let total = train_seqs.len() + test_seqs.len();
+    // What is fitted and scored: the dataset's sequences, then the controlled pours.
+    let mut items: Vec<Item> = Vec::new();
+    for (part, seqs) in [(Part::Train, &train_seqs), (Part::Test, &test_seqs)] {
+        for (id, dir, meta) in seqs.iter() {
+            items.push(Item {
+                part,
+                kind: Kind::Sequence,
+                id: id.clone(),
+                seq_dir: dir.clone(),
+                sim_dir: liquids_data::generate::sim_dir(&cfg.dataset, &meta.sim_id),
+                meta: meta.clone(),
+            });
+        }
+    }
+    let plan = pour_plan(cfg, &train_seqs, &test_seqs)?;
+    // Each pour: its simulation, its render, its stream.
+    let total = items.len() + 3 * plan.len();
+    let mut done = 0;
+    for (i, p) in plan.iter().enumerate() {
+        let dir = out.join("pours").join(format!("{i:03}"));
+        crate::trial::run(&p.trial, &dir, &mut crate::trial::Oracle)?;
+        done += 1;
+        progress(done, total);
+        let seq_dir = dir.join("seq");
+        liquids_render::render_sequence(&dir.join("sim"), &seq_dir, &p.render, &mut |_, _| {})?;
+        done += 1;
+        progress(done, total);
+        items.push(Item {
+            part: p.part,
+            kind: Kind::Pour,
+            id: format!("pour-{i:03}"),
+            meta: RenderMeta::read(&seq_dir)?,
+            seq_dir,
+            sim_dir: dir.join("sim"),
+        });
+    }
     let mut rows: Vec<Row> = Vec::new();
     #[allow(clippy::type_complexity)]
     let mut shows: Vec<(
@@ -516,80 +796,104 @@ pub fn train(
         Region,
         Vec<(usize, Vec<f32>, (usize, usize))>,
     )> = Vec::new();
-    let mut done = 0;
-    for (part, seqs) in [(Part::Train, &train_seqs), (Part::Test, &test_seqs)] {
-        for (id, dir, meta) in seqs.iter() {
-            let sim_dir = liquids_data::generate::sim_dir(&cfg.dataset, &meta.sim_id);
-            let volumes = liquids_sim::volumes::read_or_measure(&sim_dir)?;
-            let scene = Scene::new(meta.sim_config.scene)?;
-            let region = target_region(&scene, &meta.camera);
-            let mut stream = Streamer::new(net);
-            let mut sums = [0.0f64; 2];
-            let dt = 1.0 / meta.fps;
-            let n = meta.frames[1] - meta.frames[0];
-            let shown: Vec<usize> = (1..=4)
-                .map(|q| meta.frames[0] + (q * n / 4).min(n - 1))
-                .collect();
-            let mut panels = Vec::new();
-            let ml = |k: usize| {
-                volumes
-                    .get(k)
-                    .map(|v| v.target_ml)
-                    .ok_or_else(|| Error::Format {
-                        path: sim_dir.join("volumes.csv"),
-                        what: format!("no frame {k}, sequence {id} renders it"),
-                    })
+    for item in &items {
+        let Item {
+            part,
+            kind,
+            id,
+            seq_dir: dir,
+            sim_dir,
+            meta,
+        } = item;
+        let part = *part;
+        let volumes = liquids_sim::volumes::read_or_measure(sim_dir)?;
+        let scene = Scene::new(meta.sim_config.scene)?;
+        let region = target_region(&scene, &meta.camera);
+        let mut stream = Streamer::new(net);
+        let mut sums = [0.0f64; 2];
+        let dt = 1.0 / meta.fps;
+        let n = meta.frames[1] - meta.frames[0];
+        let shown: Vec<usize> = (1..=4)
+            .map(|q| meta.frames[0] + (q * n / 4).min(n - 1))
+            .collect();
+        let mut panels = Vec::new();
+        let ml = |k: usize| {
+            volumes
+                .get(k)
+                .map(|v| v.target_ml)
+                .ok_or_else(|| Error::Format {
+                    path: sim_dir.join("volumes.csv"),
+                    what: format!("no frame {k}, sequence {id} renders it"),
+                })
+        };
+        let first_ml = ml(meta.frames[0])?;
+        let seq = liquids_render::SequenceDir::new(dir);
+        for k in meta.frames[0]..meta.frames[1] {
+            let labels = decode(&seq.labels(k))?.to_rgba8();
+            let rgb = match input {
+                Input::Rgb => Some(decode(&seq.rgb(k))?.to_rgb8()),
+                Input::Segmented { .. } => None,
             };
-            let first_ml = ml(meta.frames[0])?;
-            let seq = liquids_render::SequenceDir::new(dir);
-            for k in meta.frames[0]..meta.frames[1] {
-                let labels = decode(&seq.labels(k))?.to_rgba8();
-                let rgb = match input {
-                    Input::Rgb => Some(decode(&seq.rgb(k))?.to_rgb8()),
-                    Input::Segmented { .. } => None,
-                };
-                let (x, (w, h)) =
-                    crate::perception::network_input(input, rgb.as_ref(), &labels, device)?;
-                let (_, prob) = stream.push(x)?;
-                if part == Part::Test && shown.contains(&k) {
-                    panels.push((k, prob.clone(), (w, h)));
-                }
-                let source = source_mask(&labels, w, h, SOURCE_GROW_PX);
-                for (s, v) in sums.iter_mut().zip(features(&prob, w, h, &region, &source)) {
-                    *s += v * dt;
-                }
-                rows.push(Row {
-                    part,
-                    sequence: id.clone(),
-                    frame: k,
-                    sums: sums.to_vec(),
-                    pixels: liquid_pixels(&prob, w, h, &region),
-                    truth_ml: ml(k)?,
-                    added_ml: ml(k)? - first_ml,
-                });
+            let (x, (w, h)) =
+                crate::perception::network_input(input, rgb.as_ref(), &labels, device)?;
+            let (_, prob) = stream.push(x)?;
+            if part == Part::Test && shown.contains(&k) {
+                panels.push((k, prob.clone(), (w, h)));
             }
-            if !panels.is_empty() {
-                shows.push((id.clone(), dir.clone(), region, panels));
+            let source = source_mask(&labels, w, h, cfg.source_grow_px);
+            for (s, v) in sums.iter_mut().zip(features(&prob, w, h, &region, &source)) {
+                *s += v * dt;
             }
-            done += 1;
-            progress(done, total);
+            rows.push(Row {
+                part,
+                kind: *kind,
+                pair: format!(
+                    "{}>{}",
+                    meta.sim_config.scene.source, meta.sim_config.scene.target
+                ),
+                sequence: id.clone(),
+                frame: k,
+                sums: sums.to_vec(),
+                pixels: liquid_pixels(&prob, w, h, &region),
+                truth_ml: ml(k)?,
+                added_ml: ml(k)? - first_ml,
+            });
         }
+        if !panels.is_empty() {
+            shows.push((id.clone(), dir.clone(), region, panels));
+        }
+        done += 1;
+        progress(done, total);
     }
-    let train_rows: Vec<&Row> = rows.iter().filter(|r| r.part == Part::Train).collect();
-    let x: Vec<Vec<f64>> = train_rows.iter().map(|r| r.sums.clone()).collect();
-    let y: Vec<f64> = train_rows.iter().map(|r| r.added_ml).collect();
-    let (scale, weights) = fit_ridge(&x, &y, cfg.ridge)
-        .ok_or_else(|| Error::Request("the regression is singular".into()))?;
-    let pp: f64 = train_rows.iter().map(|r| r.pixels * r.pixels).sum();
-    let baseline_ml_per_pixel = if pp > 0.0 {
-        train_rows
-            .iter()
-            .map(|r| r.pixels * r.truth_ml)
-            .sum::<f64>()
-            / pp
-    } else {
-        0.0
+    let fitted = |r: &&Row| cfg.fit_on.takes(r.kind);
+    let train_rows: Vec<&Row> = rows
+        .iter()
+        .filter(|r| r.part == Part::Train)
+        .filter(fitted)
+        .collect();
+    if train_rows.is_empty() {
+        return Err(Error::Request(format!(
+            "nothing to fit on: --fit-on {} with {} controlled pours",
+            cfg.fit_on.name(),
+            plan.len()
+        )));
+    }
+    let fit = |rs: &[&Row]| {
+        let x: Vec<Vec<f64>> = rs.iter().map(|r| r.sums.clone()).collect();
+        let y: Vec<f64> = rs.iter().map(|r| r.added_ml).collect();
+        fit_ridge(&x, &y, cfg.ridge)
+            .ok_or_else(|| Error::Request("the regression is singular".into()))
     };
+    let (scale, weights) = fit(&train_rows)?;
+    let baseline = |rs: &[&Row]| {
+        let pp: f64 = rs.iter().map(|r| r.pixels * r.pixels).sum();
+        if pp > 0.0 {
+            rs.iter().map(|r| r.pixels * r.truth_ml).sum::<f64>() / pp
+        } else {
+            0.0
+        }
+    };
+    let baseline_ml_per_pixel = baseline(&train_rows);
     let mut sims: Vec<String> = train_seqs
         .iter()
         .map(|(_, _, m)| m.sim_id.clone())
@@ -606,46 +910,77 @@ pub fn train(
         scale,
         weights,
         ridge: cfg.ridge,
+        fit_on: cfg.fit_on,
+        source_grow_px: cfg.source_grow_px,
         baseline_ml_per_pixel,
         train: FitFigures::default(),
         heldout: FitFigures::default(),
+        sequences: KindFigures::default(),
+        pours: None,
     };
-    let mut csv = String::from("part,sequence,frame,truth_ml,estimate_ml,baseline_ml\n");
-    for (part, seqs) in [
-        (Part::Train, train_seqs.len()),
-        (Part::Test, test_seqs.len()),
-    ] {
-        let rs: Vec<&Row> = rows.iter().filter(|r| r.part == part).collect();
-        let n = rs.len().max(1) as f64;
-        let mut fig = FitFigures {
-            sequences: seqs,
-            frames: rs.len(),
-            ..Default::default()
-        };
-        for r in &rs {
-            // Scored as poured: the estimate of the liquid added, plus what the target held
-            // at the first frame (nothing, in a `pour` dataset).
-            let (e, b) = (
-                model.predict(&r.sums) + (r.truth_ml - r.added_ml),
-                model.baseline(r.pixels),
+    let mut csv = String::from("part,kind,sequence,frame,truth_ml,estimate_ml,baseline_ml\n");
+    for r in &rows {
+        let (e, b) = (model.estimate(r), model.baseline(r.pixels));
+        csv.push_str(&format!(
+            "{},{},{},{},{:.3},{:.3},{:.3}\n",
+            if r.part == Part::Train {
+                "train"
+            } else {
+                "test"
+            },
+            r.kind.name(),
+            r.sequence,
+            r.frame,
+            r.truth_ml,
+            e,
+            b
+        ));
+    }
+    let of = |part: Part, kind: Option<Kind>| -> Vec<&Row> {
+        rows.iter()
+            .filter(|r| r.part == part && kind.is_none_or(|k| r.kind == k))
+            .collect()
+    };
+    model.train = model.figures(&of(Part::Train, None));
+    model.heldout = model.figures(&of(Part::Test, None));
+    model.sequences = KindFigures {
+        train: model.figures(&of(Part::Train, Some(Kind::Sequence))),
+        heldout: model.figures(&of(Part::Test, Some(Kind::Sequence))),
+        cross_pair: None,
+    };
+    if !plan.is_empty() {
+        // Each container pair's pours scored by a model fitted without that pair.
+        let mut pairs: Vec<&str> = rows
+            .iter()
+            .filter(|r| r.kind == Kind::Pour)
+            .map(|r| r.pair.as_str())
+            .collect();
+        pairs.sort();
+        pairs.dedup();
+        let mut cross: Vec<Scored> = Vec::new();
+        for pair in pairs {
+            let others: Vec<&Row> = rows
+                .iter()
+                .filter(fitted)
+                .filter(|r| r.pair != pair)
+                .collect();
+            if others.is_empty() {
+                continue;
+            }
+            let mut m = model.clone();
+            (m.scale, m.weights) = fit(&others)?;
+            m.baseline_ml_per_pixel = baseline(&others);
+            cross.extend(
+                rows.iter()
+                    .filter(|r| r.kind == Kind::Pour && r.pair == pair)
+                    .map(|r| m.scored(r)),
             );
-            fig.mean_abs_error_ml += (e - r.truth_ml).abs() / n;
-            fig.baseline_mean_abs_error_ml += (b - r.truth_ml).abs() / n;
-            fig.mean_truth_ml += r.truth_ml / n;
-            csv.push_str(&format!(
-                "{},{},{},{:.3},{:.3},{:.3}\n",
-                if part == Part::Train { "train" } else { "test" },
-                r.sequence,
-                r.frame,
-                r.truth_ml,
-                e,
-                b
-            ));
         }
-        match part {
-            Part::Train => model.train = fig,
-            Part::Test => model.heldout = fig,
-        }
+        model.pours = Some(KindFigures {
+            train: model.figures(&of(Part::Train, Some(Kind::Pour))),
+            heldout: model.figures(&of(Part::Test, Some(Kind::Pour))),
+            cross_pair: Some(figures(&cross)),
+        });
     }
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     crate::write_atomic(&out.join("frames.csv"), csv.as_bytes())?;

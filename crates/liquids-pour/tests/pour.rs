@@ -130,27 +130,64 @@ fn tiny_tracking_run(dir: &std::path::Path) -> (std::path::PathBuf, std::path::P
 fn a_perception_trial_renders_streams_estimates_and_films_the_pour() {
     use liquids_pour::perception::{open_network, FilterConfig, Perceiver, Watcher};
     use liquids_pour::trial::PerceptionSettings;
-    use liquids_pour::volume::{self, TrainVolume, VolumeModel};
+    use liquids_pour::volume::{self, FitOn, TrainVolume, VolumeModel};
     let dir = tempfile::tempdir().unwrap();
     let (root, run) = tiny_tracking_run(dir.path());
     let device = burn::tensor::Device::flex();
     let (net, info) = open_network(&run, &device).unwrap();
     assert_eq!(info.input.channels(), 4);
-    // The volume model: fitted on the training half, scored on the held-out half.
+    // The volume model: fitted on the training half and one controlled pour of 1 s (on the
+    // first training simulation's scene, rendered as its sequences are), scored on the
+    // held-out half.
     let vol = dir.path().join("vol");
     let cfg = TrainVolume {
-        dataset: root.clone(),
-        split: None,
-        view: None,
-        ridge: 1e-3,
+        pours: 1,
+        pour_max_seconds: 1.0,
+        fit_on: FitOn::Both,
+        ..TrainVolume::new(root.clone())
     };
-    let mut seen = 0;
-    let model = volume::train(&cfg, &net, &info, &device, &vol, &mut |d, _| seen = d).unwrap();
+    let (mut seen, mut total) = (0, 0);
+    let model = volume::train(&cfg, &net, &info, &device, &vol, &mut |d, t| {
+        (seen, total) = (d, t)
+    })
+    .unwrap();
     assert_eq!(model.view().to_string(), "s-level-mid");
     assert_eq!((model.render.width, model.render.height), (40, 32));
-    assert_eq!(seen, model.train.sequences + model.heldout.sequences);
+    // Every sequence, and the pour's simulation, render and stream.
+    assert_eq!(
+        (seen, total),
+        (model.train.sequences + model.heldout.sequences + 2, seen)
+    );
     assert_eq!(model.heldout.frames, 8 * model.heldout.sequences);
     assert!(model.heldout.mean_abs_error_ml.is_finite() && model.train.frames > 0);
+    let pours = model.pours.as_ref().unwrap();
+    assert_eq!((pours.train.sequences, pours.heldout.sequences), (1, 0));
+    assert_eq!(pours.cross_pair.as_ref().map(|c| c.sequences), Some(1));
+    assert_eq!(
+        model.sequences.train.sequences + 1,
+        model.train.sequences,
+        "the training figures hold the sequences and the pour"
+    );
+    // 1 s at 30 frames/s: the simulation's 30 frames, every one rendered and scored.
+    assert_eq!(pours.train.frames, 30);
+    let pour = vol.join("pours/000");
+    assert!(pour.join("pour.json").is_file() && pour.join("seq/meta.json").is_file());
+    // A model fitted on what it does not have is refused.
+    let none = TrainVolume {
+        pours: 0,
+        fit_on: FitOn::Pours,
+        ..TrainVolume::new(root.clone())
+    };
+    let err = volume::train(
+        &none,
+        &net,
+        &info,
+        &device,
+        &dir.path().join("vol0"),
+        &mut |_, _| {},
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("nothing to fit on"), "{err}");
     // Read back the same (its floats to the last digit serde_json parses them).
     let back = VolumeModel::read(&vol).unwrap();
     assert_eq!(

@@ -9,7 +9,7 @@ use liquids_data::Experiment;
 use liquids_nets::Net;
 use liquids_pour::perception::{self, FilterConfig, NetworkInfo, Perceiver, Watcher};
 use liquids_pour::trial::{self, Estimator, Mode, PerceptionSettings, PourResult, TrialConfig};
-use liquids_pour::volume::{TrainVolume, VolumeModel};
+use liquids_pour::volume::{FitOn, TrainVolume, VolumeModel};
 use liquids_render::View;
 use liquids_scene::Trajectory;
 use liquids_sim::Preset;
@@ -33,8 +33,9 @@ enum Command {
     /// errors and DIR/errors.png; resumable trial by trial.
     Bench(Bench),
     /// Fit the volume model (ml in the target from a tracking network's liquid probabilities)
-    /// on a dataset's training sequences and score it, against a pixel-count baseline, on its
-    /// held-out ones: VOLRUN/volume.json and VOLRUN/frames.csv.
+    /// on controlled pours of a dataset's training scenes (or its sequences) and score it,
+    /// against a pixel-count baseline, on the held-out ones and with each container pair left
+    /// out: VOLRUN/volume.json, VOLRUN/frames.csv, VOLRUN/pours/.
     TrainVolume(TrainVolumeArgs),
 }
 
@@ -185,6 +186,19 @@ struct TrainVolumeArgs {
     /// Ridge penalty of the regression, per frame, on standardised features.
     #[arg(long, default_value_t = 1e-3)]
     ridge: f64,
+    /// Controlled pours (the oracle controller) made for the fit and its scoring, on the
+    /// scenes of the dataset's simulations in turn, simulated and rendered into
+    /// OUT/pours/NNN/ (resumable): the thin, regulated stream of a closed-loop pour, which the
+    /// dataset's fixed trajectories do not show.
+    #[arg(long, default_value_t = 12)]
+    pours: usize,
+    /// What the regression is fitted on (both kinds are scored).
+    #[arg(long, default_value = "pours", value_parser = names(&FitOn::ALL, FitOn::name))]
+    fit_on: FitOn,
+    /// How far the source's silhouette is grown before it is left out of the inflow band
+    /// (pixels of the network's map).
+    #[arg(long, default_value_t = liquids_pour::volume::SOURCE_GROW_PX)]
+    source_grow_px: usize,
     /// Device of the network.
     #[arg(long, default_value = "flex", value_parser = super::train::DEVICES)]
     device: String,
@@ -399,13 +413,16 @@ fn train_volume(t: TrainVolumeArgs, quiet: bool) -> Result<()> {
     let device = super::train::device(&t.device)?;
     let (net, info) = perception::open_network(&t.checkpoint, &device)
         .with_context(|| format!("--checkpoint {}", t.checkpoint.display()))?;
-    let pb = bar(0, "sequences", quiet);
+    let pb = bar(0, "steps", quiet);
     pb.set_prefix("volume model");
     let cfg = TrainVolume {
-        dataset: t.dataset.clone(),
         split: t.split,
         view: t.view,
         ridge: t.ridge,
+        pours: t.pours,
+        fit_on: t.fit_on,
+        source_grow_px: t.source_grow_px,
+        ..TrainVolume::new(t.dataset.clone())
     };
     let m = liquids_pour::volume::train(&cfg, &net, &info, &device, &t.out, &mut |done, total| {
         pb.set_length(total as u64);
@@ -413,21 +430,37 @@ fn train_volume(t: TrainVolumeArgs, quiet: bool) -> Result<()> {
     })
     .with_context(|| format!("fitting on {}", t.dataset.display()))?;
     pb.finish_and_clear();
+    let (sq, t_) = (&m.sequences.heldout, &m.sequences.train);
     println!(
-        "volume model from {} ({} training sequences, {} frames): held out ({} sequences, {} \
-         frames, mean truth {:.1} ml): mean |error| {:.2} ml per frame, pixel-count baseline \
-         {:.2} ml (training: {:.2} and {:.2}); {}",
-        t.dataset.display(),
-        m.train.sequences,
-        m.train.frames,
-        m.heldout.sequences,
-        m.heldout.frames,
-        m.heldout.mean_truth_ml,
-        m.heldout.mean_abs_error_ml,
-        m.heldout.baseline_mean_abs_error_ml,
-        m.train.mean_abs_error_ml,
-        m.train.baseline_mean_abs_error_ml,
-        t.out.join("volume.json").display()
+        "volume model {} (fitted on {}): the dataset's held-out sequences ({}, {} frames, mean \
+         truth {:.1} ml): mean |error| {:.2} ml per frame, pixel-count baseline {:.2} ml \
+         (training sequences: {:.2} and {:.2})",
+        t.out.join("volume.json").display(),
+        m.fit_on,
+        sq.sequences,
+        sq.frames,
+        sq.mean_truth_ml,
+        sq.mean_abs_error_ml,
+        sq.baseline_mean_abs_error_ml,
+        t_.mean_abs_error_ml,
+        t_.baseline_mean_abs_error_ml,
     );
+    if let Some(p) = &m.pours {
+        let c = p.cross_pair.clone().unwrap_or_default();
+        println!(
+            "controlled pours: held out ({} pours, mean truth {:.1} ml) {:.2} ml per frame, \
+             {:.2} at the end (baseline {:.2}); each pair scored by a fit without it ({} \
+             pours): {:.2} ml per frame, {:.2} at the end (baseline {:.2})",
+            p.heldout.sequences,
+            p.heldout.mean_truth_ml,
+            p.heldout.mean_abs_error_ml,
+            p.heldout.end_abs_error_ml,
+            p.heldout.baseline_mean_abs_error_ml,
+            c.sequences,
+            c.mean_abs_error_ml,
+            c.end_abs_error_ml,
+            c.baseline_mean_abs_error_ml,
+        );
+    }
     Ok(())
 }
