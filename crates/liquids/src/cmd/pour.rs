@@ -430,20 +430,20 @@ fn train_volume(t: TrainVolumeArgs, quiet: bool) -> Result<()> {
     })
     .with_context(|| format!("fitting on {}", t.dataset.display()))?;
     pb.finish_and_clear();
-    let (sq, t_) = (&m.sequences.heldout, &m.sequences.train);
+    let (held, train) = (&m.sequences.heldout, &m.sequences.train);
     println!(
         "volume model {} (fitted on {}): the dataset's held-out sequences ({}, {} frames, mean \
          truth {:.1} ml): mean |error| {:.2} ml per frame, pixel-count baseline {:.2} ml \
          (training sequences: {:.2} and {:.2})",
         t.out.join("volume.json").display(),
         m.fit_on,
-        sq.sequences,
-        sq.frames,
-        sq.mean_truth_ml,
-        sq.mean_abs_error_ml,
-        sq.baseline_mean_abs_error_ml,
-        t_.mean_abs_error_ml,
-        t_.baseline_mean_abs_error_ml,
+        held.sequences,
+        held.frames,
+        held.mean_truth_ml,
+        held.mean_abs_error_ml,
+        held.baseline_mean_abs_error_ml,
+        train.mean_abs_error_ml,
+        train.baseline_mean_abs_error_ml,
     );
     if let Some(p) = &m.pours {
         let c = p.cross_pair.clone().unwrap_or_default();
