@@ -41,6 +41,15 @@ impl CubicSpline {
         let b = (0.5 - q).max(0.0);
         self.sigma * self.inv_h * (24.0 * b * b - 6.0 * a * a)
     }
+
+    /// `d^2W/dr^2` (1/m^5) at distance `r` (m).
+    #[inline]
+    pub fn second_derivative(&self, r: f32) -> f32 {
+        let q = r * self.inv_h;
+        let a = (1.0 - q).max(0.0);
+        let b = (0.5 - q).max(0.0);
+        self.sigma * self.inv_h * self.inv_h * (12.0 * a - 48.0 * b)
+    }
 }
 
 /// The wall's share of a particle's density, as a function of the particle's distance to the
@@ -123,6 +132,17 @@ impl WallFraction {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn second_derivative_matches_finite_difference() {
+        let k = CubicSpline::new(0.01);
+        for r in [0.001f32, 0.003, 0.0049, 0.0051, 0.007, 0.0099] {
+            let e = 1e-6;
+            let fd = (k.derivative(r + e) - k.derivative(r - e)) / (2.0 * e);
+            let d2 = k.second_derivative(r);
+            assert!((fd - d2).abs() < 2e-3 * d2.abs().max(1e7), "{r}: {fd} {d2}");
+        }
+    }
 
     #[test]
     fn kernel_integrates_to_one() {

@@ -2,6 +2,8 @@
 //! move, writing particle frames to disk.
 //!
 //! - [`pbf`]: the solver ([`Fluid`], [`SolverConfig`]);
+//! - [`surface_energy`]: its surface tension (the gradient of the colour field's area);
+//! - [`akinci`]: its adhesion to solids (Akinci et al. 2013);
 //! - [`collider`]: solids and continuous collision;
 //! - [`config`]: what determines a simulation ([`SimConfig`], [`Preset`]) and its figures;
 //! - [`pour`]: a pouring scene from `liquids-scene` simulated end to end ([`simulate`]);
@@ -11,14 +13,17 @@
 //! - [`frames`]: the particle-frame file format and its reader;
 //! - [`volumes`]: `volumes.csv`, the liquid in the source, the target, on the table and
 //!   elsewhere at every frame (ml);
-//! - [`dam_break`]: the Martin & Moyce validation.
+//! - [`dam_break`]: the Martin & Moyce validation;
+//! - [`droplet`]: the surface tension against Rayleigh's oscillating drop.
 //!
 //! Units: metres, seconds, kilograms per cubic metre.
 
+pub mod akinci;
 pub mod collider;
 pub mod config;
 pub mod controlled;
 pub mod dam_break;
+pub mod droplet;
 pub mod files;
 pub mod frames;
 pub mod kernel;
@@ -26,6 +31,7 @@ pub mod neighbors;
 pub mod pbf;
 pub mod pour;
 pub mod sim_dir;
+pub mod surface_energy;
 pub mod volumes;
 
 pub use collider::{Collider, Motion};

@@ -3,7 +3,9 @@
 //! Each substep: predict positions under gravity; find neighbours; iterate Jacobi projections of
 //! the unilateral density constraints `C_i = max(rho_i / rho_0 - 1, 0)` until the mean
 //! compression falls below a tolerance; derive velocities from the positions; smooth them with
-//! XSPH viscosity. Walls enter the density sum through [`WallFraction`] (the share of each
+//! XSPH viscosity and, when switched on, surface tension ([`crate::surface_energy`]) and adhesion
+//! ([`crate::akinci`]).
+//! Walls enter the density sum through [`WallFraction`] (the share of each
 //! particle's kernel that lies inside the wall), so the constraint itself pushes liquid off the
 //! walls, and every position update goes through continuous collision against each collider
 //! ([`crate::collider`]), so no particle centre ever enters a wall.
@@ -16,9 +18,11 @@ use glam::{Vec3, Vec3A};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::akinci::Adhesion;
 use crate::collider::{resolve, Collider, Placed};
 use crate::kernel::{CubicSpline, WallFraction};
 use crate::neighbors::{split_mut, Neighbors};
+use crate::surface_energy::SurfaceEnergy;
 use crate::{Error, Result};
 
 /// At most this many colliders take part in one simulation.
@@ -65,7 +69,35 @@ pub struct SolverConfig {
     pub gravity: f32,
     /// A particle faster than this (m/s) means the solver blew up.
     pub max_speed: f32,
+    /// Rest density of the liquid (kg/m^3); water's 1000. Enters only the surface forces.
+    #[serde(default = "water_density")]
+    pub density: f32,
+    /// Surface tension `sigma` (N/m): the surface-energy force of [`crate::surface_energy`].
+    /// Off (0) by default: at water's 0.0728 ([`WATER_SURFACE_TENSION`]) it does not yet pass
+    /// `liquids validate droplet` at the presets' substep (ARCHITECTURE.md, "Surface
+    /// tension"), so no dataset uses it. A `sim.json` written before the field existed reads
+    /// as 0, which is what those simulations had.
+    #[serde(default)]
+    pub surface_tension: f32,
+    /// Work of adhesion between the liquid and every solid (N/m), `sigma (1 + cos theta)` for
+    /// contact angle `theta` (Young-Dupre; [`crate::akinci::work_of_adhesion`]): water on
+    /// glazed ceramic at [`GLAZE_CONTACT_ANGLE_DEG`] is 0.136. Off (0) by default, with the
+    /// surface tension it belongs with; a `sim.json` written before the field existed reads
+    /// as 0.
+    #[serde(default)]
+    pub adhesion: f32,
 }
+
+fn water_density() -> f32 {
+    1000.0
+}
+
+/// Water's surface tension at 20 C (N/m).
+pub const WATER_SURFACE_TENSION: f32 = 0.0728;
+
+/// Water on glazed ceramic: contact angle (degrees). Clean glazes are hydrophilic; water
+/// wets them (published static angles on clean glazed tile and glass are 20-40 degrees).
+pub const GLAZE_CONTACT_ANGLE_DEG: f64 = 30.0;
 
 impl Default for SolverConfig {
     fn default() -> Self {
@@ -84,6 +116,9 @@ impl Default for SolverConfig {
             wall_margin: 0.25,
             gravity: 9.81,
             max_speed: 20.0,
+            density: water_density(),
+            surface_tension: 0.0,
+            adhesion: 0.0,
         }
     }
 }
@@ -107,6 +142,18 @@ impl SolverConfig {
         pos(self.max_substep, "max_substep")?;
         pos(self.density_tolerance, "density_tolerance")?;
         pos(self.max_speed, "max_speed")?;
+        pos(self.density, "density")?;
+        for (v, name) in [
+            (self.surface_tension, "surface_tension"),
+            (self.adhesion, "adhesion"),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::BadParameter {
+                    name,
+                    value: v as f64,
+                });
+            }
+        }
         if self.max_iterations == 0 || self.min_iterations > self.max_iterations {
             return Err(Error::BadParameter {
                 name: "max_iterations",
@@ -161,6 +208,10 @@ pub struct Fluid {
     /// the rest spacing has exactly the rest density.
     volume: f32,
     epsilon: f32,
+    /// Surface tension; `None` when it is 0.
+    tension: Option<SurfaceEnergy>,
+    /// Adhesion to the solids; `None` when it is 0.
+    adhesion: Option<Adhesion>,
 }
 
 struct Density {
@@ -198,6 +249,17 @@ impl Fluid {
         // Typical denominator of lambda: sum of squared gradients at rest, twice.
         let epsilon = cfg.relaxation * 2.0 * (volume as f64 * volume as f64 * grad_sq) as f32;
         let n = positions.len();
+        let tension = (cfg.surface_tension > 0.0).then(|| {
+            SurfaceEnergy::new(
+                cfg.surface_tension as f64,
+                cfg.density as f64,
+                s,
+                &kernel,
+                volume,
+            )
+        });
+        let adhesion = (cfg.adhesion > 0.0)
+            .then(|| Adhesion::new(cfg.adhesion as f64, cfg.density as f64, s, h));
         Ok(Fluid {
             x: positions,
             v: vec![Vec3::ZERO; n],
@@ -206,6 +268,8 @@ impl Fluid {
             wall,
             volume,
             epsilon,
+            tension,
+            adhesion,
         })
     }
 
@@ -233,7 +297,17 @@ impl Fluid {
     fn stable_dt(&self) -> f32 {
         let vmax = self.v.iter().map(|v| v.length()).fold(0.0f32, f32::max);
         let vmax = vmax + self.cfg.gravity * self.cfg.max_substep;
-        (self.cfg.cfl * self.cfg.spacing / vmax.max(1e-6)).min(self.cfg.max_substep)
+        let mut dt = (self.cfg.cfl * self.cfg.spacing / vmax.max(1e-6)).min(self.cfg.max_substep);
+        if self.cfg.surface_tension > 0.0 {
+            // Brackbill et al. 1992's capillary limit: capillary waves of the spacing's
+            // wavelength resolved, dt < sqrt(rho s^3 / (2 pi sigma)).
+            let s = self.cfg.spacing;
+            let capillary = (self.cfg.density * s * s * s
+                / (2.0 * std::f32::consts::PI * self.cfg.surface_tension))
+                .sqrt();
+            dt = dt.min(capillary);
+        }
+        dt
     }
 
     /// Advances from `t0` to `t1` (s) in substeps of equal length.
@@ -318,9 +392,10 @@ impl Fluid {
         // (SIMD-width vectors for the pair loops.)
         let mut grads = vec![Vec3A::ZERO; nb.indices.len()];
         let omega = cfg.over_relaxation;
+        let mut dens: Vec<Density>;
         loop {
             let xa: Vec<Vec3A> = xp.iter().map(|&p| p.into()).collect();
-            let dens: Vec<Density> = split_mut(&mut grads, &nb.offsets)
+            dens = split_mut(&mut grads, &nb.offsets)
                 .into_par_iter()
                 .with_min_len(CHUNK)
                 .enumerate()
@@ -408,6 +483,25 @@ impl Fluid {
             .zip(&self.x)
             .map(|(p, x)| (*p - *x) * inv_dt)
             .collect();
+        // The iterations stop right after evaluating the density at `xp`, so `grads` and
+        // `dens` hold the final positions' kernel gradients and densities.
+        let (tension, adhesion) = (self.tension.as_ref(), self.adhesion.as_ref());
+        // Surface energy: each particle's pull toward denser liquid, from its colour gradient.
+        let pull: Vec<Vec3> = match tension {
+            Some(se) => (0..xp.len())
+                .into_par_iter()
+                .with_min_len(CHUNK)
+                .map(|i| {
+                    let o = nb.offsets[i] as usize;
+                    let mut g = Vec3A::ZERO;
+                    for k in 0..nb.of(i).len() {
+                        g += grads[o + k];
+                    }
+                    se.acceleration(Vec3::from(g))
+                })
+                .collect(),
+            None => Vec::new(),
+        };
         let xsph = cfg.xsph;
         let v_smooth: Vec<Vec3> = (0..xp.len())
             .into_par_iter()
@@ -418,7 +512,32 @@ impl Fluid {
                     let d = (xp[i] - xp[j as usize]).length();
                     acc += (v_new[j as usize] - v_new[i]) * (vol * kernel.value(d));
                 }
-                v_new[i] + acc * xsph
+                let mut force = if tension.is_some() {
+                    pull[i]
+                } else {
+                    Vec3::ZERO
+                };
+                if let Some(sf) = adhesion {
+                    let p = xp[i];
+                    let (d0, n0) = &start_dist[i];
+                    for (b, c) in to.iter().enumerate() {
+                        if dens[i].dist[b] >= sf.h {
+                            continue;
+                        }
+                        let (d, n) = if n0[b] == Vec3::ZERO {
+                            c.distance(p, far)
+                        } else {
+                            (d0[b] + n0[b].dot(p - start[i]), n0[b])
+                        };
+                        force -= n * sf.wall(d);
+                    }
+                }
+                let v = v_new[i] + acc * xsph;
+                if tension.is_some() || adhesion.is_some() {
+                    v + force * dt
+                } else {
+                    v
+                }
             })
             .collect();
 

@@ -301,3 +301,94 @@ fn coarse_dam_break_follows_martin_and_moyce() {
     assert_eq!(json["check"]["limits"]["aligned_max"], 0.03);
     assert_eq!(json["check"]["limits"]["plain_max"], 0.1);
 }
+
+#[test]
+fn a_solver_config_without_the_surface_fields_reads_as_without_surface_forces() {
+    // sim.json's solver as written before surface tension existed.
+    let mut v = serde_json::to_value(SolverConfig::default()).unwrap();
+    let o = v.as_object_mut().unwrap();
+    for k in ["surface_tension", "adhesion", "density"] {
+        assert!(o.remove(k).is_some(), "{k} is written");
+    }
+    let old: SolverConfig = serde_json::from_value(v).unwrap();
+    assert_eq!(old.surface_tension, 0.0);
+    assert_eq!(old.adhesion, 0.0);
+    assert_eq!(old.density, 1000.0);
+    assert_eq!(old, SolverConfig::default());
+    // Bad coefficients are refused by name.
+    for (sigma, adhesion, name) in [
+        (-0.1f32, 0.0f32, "surface_tension"),
+        (f32::NAN, 0.0, "surface_tension"),
+        (0.07, -1.0, "adhesion"),
+        (0.07, f32::INFINITY, "adhesion"),
+    ] {
+        let cfg = SolverConfig {
+            surface_tension: sigma,
+            adhesion,
+            ..Default::default()
+        };
+        let e = cfg.validate().unwrap_err().to_string();
+        assert!(e.contains(name), "{e}");
+    }
+}
+
+#[test]
+fn a_droplet_run_measures_its_axes_against_rayleigh() {
+    use liquids_sim::droplet::{self, DropletConfig};
+    let cfg = DropletConfig {
+        radius_m: 0.025,
+        periods: 1.5,
+        samples_per_period: 16,
+        solver: SolverConfig {
+            spacing: 0.006,
+            surface_tension: 0.0728,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let mut calls = 0;
+    let r = droplet::run(&cfg, &mut |_, _| calls += 1).unwrap();
+    assert_eq!(calls, 24);
+    assert_eq!(r.samples.len(), 25);
+    // Rayleigh's period of the particles' own radius.
+    let s = 0.006f32 as f64;
+    let radius = (3.0 * r.particles as f64 * s.powi(3) / (4.0 * std::f64::consts::PI)).cbrt();
+    assert!((r.radius_m - radius).abs() < 1e-12);
+    let t =
+        2.0 * std::f64::consts::PI * (1000.0 * radius.powi(3) / (8.0 * 0.0728f32 as f64)).sqrt();
+    assert!((r.rayleigh_period_s - t).abs() < 1e-9);
+    // The drop starts prolate along x.
+    let first = r.samples[0];
+    assert!(
+        first.axes_m[0] > first.axes_m[1] * 1.1,
+        "{:?}",
+        first.axes_m
+    );
+    assert_eq!(r.passed, r.relative_error.is_some_and(|e| e.abs() <= 0.1));
+    let dir = tempfile::tempdir().unwrap();
+    droplet::write(&r, dir.path()).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("droplet.json")).unwrap()).unwrap();
+    for k in [
+        "radius_m",
+        "sigma_n_m",
+        "density_kg_m3",
+        "period_s",
+        "rayleigh_period_s",
+        "relative_error",
+    ] {
+        assert!(json.get(k).is_some(), "{k}");
+    }
+    let csv = std::fs::read_to_string(dir.path().join("axes.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 26);
+    assert!(csv.starts_with("t_s,x_m,y_m,z_m,deformation_m\n"));
+    // A radius under 4 spacings is refused.
+    let small = DropletConfig {
+        radius_m: 0.02,
+        ..cfg
+    };
+    assert!(droplet::run(&small, &mut |_, _| {})
+        .unwrap_err()
+        .to_string()
+        .contains("radius_m"));
+}

@@ -1,10 +1,12 @@
-//! `liquids validate dam-break`: the solver against Martin & Moyce (1952).
+//! `liquids validate dam-break`: the solver against Martin & Moyce (1952);
+//! `liquids validate droplet`: its surface tension against Rayleigh's oscillating drop.
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
 use liquids_sim::dam_break::{self, DamBreakConfig, Limits};
+use liquids_sim::droplet::{self, DropletConfig};
 use liquids_sim::Preset;
 
 use crate::names::names;
@@ -15,6 +17,9 @@ use crate::progress::bar;
 pub enum Case {
     /// A square column of width a, height 2a, released in a tank (Martin & Moyce 1952).
     DamBreak,
+    /// A drop without gravity, given an l = 2 deformation: its oscillation period against
+    /// Rayleigh's 2 pi sqrt(rho R^3 / (8 sigma)).
+    Droplet,
 }
 
 #[derive(Parser)]
@@ -35,9 +40,19 @@ pub struct Args {
     /// opening time).
     #[arg(long, value_name = "M_PER_S")]
     gate_speed: Option<f64>,
-    /// Maximum plain mean absolute relative error of the surge front (fraction).
-    #[arg(long, default_value_t = Limits::default().plain_max)]
-    tolerance: f64,
+    /// Dam break: maximum plain mean absolute relative error of the surge front (fraction;
+    /// default 0.10). Droplet: maximum |period / Rayleigh's - 1| (fraction; default 0.10).
+    #[arg(long)]
+    tolerance: Option<f64>,
+    /// Droplet: radius of the undeformed drop (m), at least 4 particle spacings.
+    #[arg(long, value_name = "M", default_value_t = DropletConfig::default().radius_m)]
+    radius: f64,
+    /// Droplet: surface tension (N/m); water's by default.
+    #[arg(long, value_name = "N_PER_M", default_value_t = liquids_sim::pbf::WATER_SURFACE_TENSION)]
+    surface_tension: f32,
+    /// Droplet: longest solver substep (s); the preset's (1/480 s) by default.
+    #[arg(long, value_name = "S")]
+    max_substep: Option<f32>,
     /// Maximum mean absolute relative error of the surge front with the experiment's
     /// unrecorded release delay fitted (fraction).
     #[arg(long, default_value_t = Limits::default().aligned_max)]
@@ -47,7 +62,70 @@ pub struct Args {
 pub fn run(args: Args, quiet: bool) -> Result<()> {
     match args.case {
         Case::DamBreak => dam(args, quiet),
+        Case::Droplet => drop(args, quiet),
     }
+}
+
+fn drop(args: Args, quiet: bool) -> Result<()> {
+    let mut solver = args.preset.solver();
+    solver.surface_tension = args.surface_tension;
+    if let Some(dt) = args.max_substep {
+        solver.max_substep = dt;
+    }
+    let cfg = DropletConfig {
+        radius_m: args.radius,
+        tolerance: args.tolerance.unwrap_or(DropletConfig::default().tolerance),
+        solver,
+        ..Default::default()
+    };
+    let pb = bar(0, "samples", quiet);
+    pb.set_prefix("droplet");
+    let report = droplet::run(&cfg, &mut |done, total| {
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+    })
+    .context("droplet")?;
+    pb.finish_and_clear();
+    droplet::write(&report, &args.out)
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    println!(
+        "droplet: R = {:.4} m ({:.1} spacings, {} particles), sigma {} N/m, rho {} kg/m^3, {} substeps, {:.1} s",
+        report.radius_m,
+        report.radius_spacings,
+        report.particles,
+        report.sigma_n_m,
+        report.density_kg_m3,
+        report.substeps,
+        report.wall_time_s
+    );
+    println!(
+        "swing of the deformation at the end / at the start {:.2}; particles escaped {}",
+        report.amplitude_ratio, report.particles_escaped
+    );
+    let (Some(period), Some(error)) = (report.period_s, report.relative_error) else {
+        anyhow::bail!(
+            "droplet check failed: the drop did not oscillate (its deformation crossed its mean fewer than twice in the same direction; axes in {})",
+            args.out.join("axes.csv").display()
+        );
+    };
+    println!(
+        "period {:.4} s against Rayleigh's {:.4} s: {:+.1}% (limit {:.0}%), from {} crossings",
+        period,
+        report.rayleigh_period_s,
+        100.0 * error,
+        100.0 * cfg.tolerance,
+        report.crossings,
+    );
+    if !report.passed {
+        anyhow::bail!(
+            "droplet check failed: period off Rayleigh's by {:.1}% > {:.0}% (results in {})",
+            100.0 * error.abs(),
+            100.0 * cfg.tolerance,
+            args.out.display()
+        );
+    }
+    println!("droplet check passed");
+    Ok(())
 }
 
 fn dam(args: Args, quiet: bool) -> Result<()> {
@@ -82,7 +160,7 @@ fn dam(args: Args, quiet: bool) -> Result<()> {
     pb.finish_and_clear();
     let limits = Limits {
         aligned_max: args.aligned_tolerance,
-        plain_max: args.tolerance,
+        plain_max: args.tolerance.unwrap_or(Limits::default().plain_max),
     };
     let mut report = report;
     let verdict = dam_break::judge(&report, limits);
