@@ -112,7 +112,8 @@ pub fn evaluate_into(
 
 /// The fixed held-out subset a run is scored on while it trains (`--eval-every`): the first
 /// `sequences` test sequences of the split, in id order, `frames` frames of each from the
-/// middle of the sequence.
+/// middle of the sequence; and, scored with it, the same-sized subset of the split's training
+/// sequences (the gap between the two is what the network fails to generalise).
 #[derive(Clone, Debug)]
 pub struct HeldOutSubset {
     dataset: std::path::PathBuf,
@@ -159,6 +160,7 @@ impl HeldOutSubset {
             split,
             task,
             limit: Limit {
+                training: false,
                 sequences: Some(sequences),
                 frames: Some(frames),
             },
@@ -167,8 +169,24 @@ impl HeldOutSubset {
     }
 
     /// The network's weighted loss (as training's, from its probabilities) and best F1 at
-    /// slack 2 on the subset.
+    /// slack 2 on the held-out subset and on the training subset.
     pub fn score(&self, net: &Net) -> Result<liquids_nets::training::HeldOut> {
+        let (loss, f1) = self.score_part(net, self.limit)?;
+        let training = self.score_part(
+            net,
+            Limit {
+                training: true,
+                ..self.limit
+            },
+        )?;
+        Ok(liquids_nets::training::HeldOut {
+            loss,
+            f1,
+            training: Some(training),
+        })
+    }
+
+    fn score_part(&self, net: &Net, limit: Limit) -> Result<(f64, Option<f64>)> {
         let (mut num, mut den) = (0.0f64, 0.0f64);
         let (wp, wn) = (self.weights.positive as f64, self.weights.negative as f64);
         let per = evaluate_limited(
@@ -177,7 +195,7 @@ impl HeldOutSubset {
             self.split,
             task_io(self.task),
             &[2.0],
-            self.limit,
+            limit,
             &Device::flex(),
             &mut |f| {
                 for (&p, &t) in f.probability.iter().zip(f.truth) {
@@ -192,10 +210,7 @@ impl HeldOutSubset {
         for (_, a) in &per {
             total.merge(a);
         }
-        Ok(liquids_nets::training::HeldOut {
-            loss: num / den.max(1e-12),
-            f1: total.counts[0].summary().best_f1,
-        })
+        Ok((num / den.max(1e-12), total.counts[0].summary().best_f1))
     }
 
     /// The hook [`liquids_nets::training::train_observed`] takes: [`HeldOutSubset::score`]

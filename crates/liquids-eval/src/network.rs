@@ -74,10 +74,15 @@ pub struct FrameView<'a> {
     pub truth: &'a [bool],
 }
 
-/// How much of the test part an evaluation covers.
+/// How much of the test part (or, with `training`, of the training part) an evaluation
+/// covers.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Limit {
-    /// Only the first this many test sequences, in id order (`None`: all).
+    /// Evaluate the split's training sequences instead of its test sequences (the learning
+    /// curves' training subset, to tell a network that does not learn from one that does not
+    /// generalise).
+    pub training: bool,
+    /// Only the first this many sequences, in id order (`None`: all).
     pub sequences: Option<usize>,
     /// Only this many frames of each (`None`: all), centred in the sequence: the middle of a
     /// pour, where its liquid is, rather than its start. Streaming networks start from their
@@ -135,7 +140,12 @@ pub fn evaluate_limited(
 ) -> Result<Vec<(String, Accumulator)>> {
     let (input, target) = io;
     let ds = Dataset::open(root)?;
-    let mut seqs = ds.split(split, Part::Test);
+    let part = if limit.training {
+        Part::Train
+    } else {
+        Part::Test
+    };
+    let mut seqs = ds.split(split, part);
     if let Some(n) = limit.sequences {
         seqs.sort_by(|a, b| a.id.cmp(&b.id));
         seqs.truncate(n);
@@ -143,7 +153,10 @@ pub fn evaluate_limited(
     if seqs.is_empty() {
         return Err(Error::File {
             path: root.join("dataset.json"),
-            what: format!("no test sequences for {split}"),
+            what: format!(
+                "no {} sequences for {split}",
+                if limit.training { "training" } else { "test" }
+            ),
         });
     }
     let cfg = net.config();
@@ -193,15 +206,15 @@ mod tests {
     #[test]
     fn a_frame_limit_keeps_the_middle_of_each_sequence() {
         let l = Limit {
-            sequences: None,
             frames: Some(16),
+            ..Default::default()
         };
         assert_eq!(l.frames_of(75..135), 97..113);
         assert_eq!(l.frames_of(0..10), 0..10);
         assert_eq!(Limit::default().frames_of(5..9), 5..9);
         let odd = Limit {
-            sequences: None,
             frames: Some(3),
+            ..Default::default()
         };
         assert_eq!(odd.frames_of(0..8), 2..5);
     }

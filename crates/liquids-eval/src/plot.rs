@@ -484,8 +484,9 @@ fn tick(v: f64) -> String {
 }
 
 /// Learning curves of a run: the training loss (each iteration, and its running mean over
-/// a tenth of the run) and the held-out loss on top; the held-out best F1 at slack 2 below;
-/// against iterations.
+/// a tenth of the run), the held-out loss and the training subset's loss on top; the
+/// held-out and training-subset best F1 at slack 2 below; against iterations. The gap between
+/// the training subset and the held-out one is what the network fails to generalise.
 pub fn curves_figure(metrics: &[liquids_nets::training::Metric], title: &str) -> Figure {
     let (w, h, l, r) = (640.0, 480.0, 80.0, 20.0);
     let pw = w - l - r;
@@ -500,7 +501,7 @@ pub fn curves_figure(metrics: &[liquids_nets::training::Metric], title: &str) ->
         .max(1) as f64;
     let losses = metrics
         .iter()
-        .flat_map(|m| [Some(m.loss), m.heldout_loss])
+        .flat_map(|m| [Some(m.loss), m.heldout_loss, m.train_subset_loss])
         .flatten()
         .filter(|v| v.is_finite());
     let y_max = (losses.fold(0.0f64, f64::max) * 1.1).max(1e-6);
@@ -538,9 +539,19 @@ pub fn curves_figure(metrics: &[liquids_nets::training::Metric], title: &str) ->
         .filter_map(|m| Some(top(m.iteration as f64, m.heldout_loss?)))
         .collect();
     series(&mut f, held, orange);
-    for (k, (name, c)) in [("training (running mean)", blue), ("held-out", orange)]
+    let purple = COLOURS[4];
+    let train_subset: Vec<[f64; 2]> = metrics
         .iter()
-        .enumerate()
+        .filter_map(|m| Some(top(m.iteration as f64, m.train_subset_loss?)))
+        .collect();
+    series(&mut f, train_subset, purple);
+    for (k, (name, c)) in [
+        ("training (running mean)", blue),
+        ("held-out", orange),
+        ("training subset", purple),
+    ]
+    .iter()
+    .enumerate()
     {
         let y = 58.0 + 18.0 * k as f64;
         f.line([w - r - 190.0, y], [w - r - 170.0, y], 3.0, *c);
@@ -551,7 +562,7 @@ pub fn curves_figure(metrics: &[liquids_nets::training::Metric], title: &str) ->
         (l, 250.0, pw, 170.0),
         x_max,
         1.0,
-        "held-out F1 (slack 2)",
+        "best F1 (slack 2)",
         Some("iteration"),
     );
     let scored: Vec<&liquids_nets::training::Metric> = metrics
@@ -563,6 +574,25 @@ pub fn curves_figure(metrics: &[liquids_nets::training::Metric], title: &str) ->
         .map(|m| bottom(m.iteration as f64, m.heldout_f1.unwrap_or(0.0)))
         .collect();
     series(&mut f, f1, green);
+    let train_f1: Vec<[f64; 2]> = scored
+        .iter()
+        .filter(|m| m.train_subset_loss.is_some())
+        .map(|m| bottom(m.iteration as f64, m.train_subset_f1.unwrap_or(0.0)))
+        .collect();
+    let trained = !train_f1.is_empty();
+    series(&mut f, train_f1, purple);
+    if !scored.is_empty() {
+        let entries: &[(&str, Colour)] = if trained {
+            &[("held-out", green), ("training subset", purple)]
+        } else {
+            &[("held-out", green)]
+        };
+        for (k, (name, c)) in entries.iter().enumerate() {
+            let y = 262.0 + 18.0 * k as f64;
+            f.line([l + 10.0, y], [l + 30.0, y], 3.0, *c);
+            f.text(l + 36.0, y + 4.0, name, Anchor::Start, black);
+        }
+    }
     if scored.is_empty() {
         f.text(
             l + pw / 2.0,
@@ -598,15 +628,19 @@ mod tests {
             seconds: i as f64,
             heldout_loss: held.then_some(0.8 / i as f64),
             heldout_f1: held.then_some(0.1 * i as f64 / 10.0),
+            train_subset_loss: held.then_some(0.5 / i as f64),
+            train_subset_f1: held.then_some(0.2 * i as f64 / 10.0),
         };
         let with: Vec<Metric> = (1..=40).map(|i| m(i, i % 10 == 0)).collect();
         let svg = curves_figure(&with, "run").to_svg();
         assert!(
-            svg.contains("held-out F1") && !svg.contains("not scored"),
+            svg.contains("best F1")
+                && svg.contains("training subset")
+                && !svg.contains("not scored"),
             "{svg}"
         );
-        // Width-2 curves: the running mean, the held-out loss and the held-out F1.
-        assert_eq!(svg.matches(r#"stroke-width="2""#).count(), 3);
+        // Width-2 curves: the running mean, the held-out and training-subset losses and F1s.
+        assert_eq!(svg.matches(r#"stroke-width="2""#).count(), 5);
         let without: Vec<Metric> = (1..=40).map(|i| m(i, false)).collect();
         let svg = curves_figure(&without, "run").to_svg();
         assert!(svg.contains("not scored"));

@@ -140,6 +140,20 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
             .map(|m| m.iteration)
             .collect();
         assert_eq!(scored, [2, preset.iterations_of(r.model)], "{name}");
+        // The training subset is scored at the same iterations, on other frames than the
+        // held-out one (the splits share no sequence), so its loss is its own.
+        let trained: Vec<usize> = m
+            .iter()
+            .filter(|m| m.train_subset_loss.is_some_and(f64::is_finite))
+            .map(|m| m.iteration)
+            .collect();
+        assert_eq!(trained, scored, "{name}");
+        assert!(
+            m.iter()
+                .filter(|m| m.heldout_loss.is_some())
+                .any(|m| m.train_subset_loss != m.heldout_loss),
+            "{name}: the training subset scored the held-out frames"
+        );
         let png = image::open(out.join("eval").join(&name).join("curves.png")).unwrap();
         assert_eq!((png.width(), png.height()), (640, 480));
         assert!(

@@ -248,15 +248,25 @@ pub struct Metric {
     /// Best F1 at slack 2 on the held-out subset (`None` there: undefined, or not scored).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub heldout_f1: Option<f64>,
+    /// Loss on the same-sized subset of the training sequences, scored with the held-out one
+    /// (absent in logs from before it was scored).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train_subset_loss: Option<f64>,
+    /// Best F1 at slack 2 on that training subset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train_subset_f1: Option<f64>,
 }
 
-/// A score on held-out data, from a [`HeldOutFn`].
+/// A score on held-out data, from a [`HeldOutFn`], and beside it the same score on a subset of
+/// the training data.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct HeldOut {
     /// The weighted loss (as training's).
     pub loss: f64,
     /// Best F1 at slack 2 (`None`: undefined).
     pub f1: Option<f64>,
+    /// The training subset's `(loss, best F1)`, when it was scored.
+    pub training: Option<(f64, Option<f64>)>,
 }
 
 /// Scores a network (in evaluation mode) on held-out data.
@@ -747,6 +757,8 @@ pub fn train_observed(
             seconds: secs,
             heldout_loss: scored.map(|h| h.loss),
             heldout_f1: scored.and_then(|h| h.f1),
+            train_subset_loss: scored.and_then(|h| h.training).map(|t| t.0),
+            train_subset_f1: scored.and_then(|h| h.training).and_then(|t| t.1),
         };
         writeln!(log, "{}", serde_json::to_string(&m).unwrap_or_default())
             .map_err(io_err(&metrics_path))?;

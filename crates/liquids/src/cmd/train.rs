@@ -145,9 +145,11 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         pb.set_position(m.iteration as u64);
         match (m.heldout_loss, m.heldout_f1) {
             (Some(l), f1) => pb.set_message(format!(
-                "loss {:.4}  held-out loss {l:.4}, F1 {}  {:.2} it/s",
+                "loss {:.4}  held-out loss {l:.4}, F1 {}  training subset F1 {}  {:.2} it/s",
                 m.loss,
                 f1.map_or("undefined".into(), |f| format!("{f:.3}")),
+                m.train_subset_f1
+                    .map_or("undefined".into(), |f| format!("{f:.3}")),
                 m.its_per_s
             )),
             _ => pb.set_message(format!("loss {:.4}  {:.2} it/s", m.loss, m.its_per_s)),
