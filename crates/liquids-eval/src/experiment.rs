@@ -629,7 +629,7 @@ fn report(
     );
     let _ = writeln!(
         s,
-        "Learning curves (training loss; held-out loss and best F1 at slack 2 on the first {HELDOUT_SEQUENCES} test sequences, the middle {HELDOUT_FRAMES} frames of each, every {} iterations):\n",
+        "Learning curves (training loss; loss and best F1 at slack 2 on the first {HELDOUT_SEQUENCES} test sequences, the middle {HELDOUT_FRAMES} frames of each, and on the first {HELDOUT_SEQUENCES} training sequences likewise, every {} iterations: the gap between the two is what the network does not generalise):\n",
         preset
             .eval_every
             .map_or("(not scored)".to_string(), |k| k.to_string())
