@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::collider::Collider;
 use crate::pbf::{Fluid, SolverConfig, SolverStats};
-use crate::{io_err, write_atomic, Error, Result, CODE_VERSION};
+use crate::{io_err, write_atomic, write_json, Error, Result, CODE_VERSION};
 
 /// The surge-front table of Martin & Moyce (1952), as shipped in `data/`.
 pub const MARTIN_MOYCE_CSV: &str = include_str!("../data/martin-moyce-1952-surge-front.csv");
@@ -474,11 +474,7 @@ pub fn write(report: &DamBreakReport, dir: &Path) -> Result<()> {
     }
     write_atomic(&dir.join("dam-break.csv"), csv.as_bytes())?;
     let path = dir.join("dam-break.json");
-    let json = serde_json::to_vec_pretty(report).map_err(|source| Error::Json {
-        path: path.clone(),
-        source,
-    })?;
-    write_atomic(&path, &json)
+    write_json(&path, report)
 }
 
 #[cfg(test)]

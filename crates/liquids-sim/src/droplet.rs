@@ -21,7 +21,7 @@ use glam::Vec3;
 use serde::{Deserialize, Serialize};
 
 use crate::pbf::{Fluid, SolverConfig, SolverStats};
-use crate::{write_atomic, Error, Result, CODE_VERSION};
+use crate::{write_atomic, write_json, Error, Result, CODE_VERSION};
 
 /// The smallest radius (in particle spacings) the test takes: below it the drop has no
 /// interior and its surface is a shell of particles.
@@ -295,11 +295,7 @@ pub fn run(cfg: &DropletConfig, progress: &mut dyn FnMut(usize, usize)) -> Resul
 pub fn write(report: &DropletReport, dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(crate::io_err(dir))?;
     let path = dir.join("droplet.json");
-    let json = serde_json::to_vec_pretty(report).map_err(|source| Error::Json {
-        path: path.clone(),
-        source,
-    })?;
-    write_atomic(&path, &json)?;
+    write_json(&path, report)?;
     let mut csv = String::from("t_s,x_m,y_m,z_m,deformation_m\n");
     for s in &report.samples {
         csv.push_str(&format!(

@@ -119,6 +119,15 @@ pub(crate) fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
     Ok(files::write_atomic(path, bytes)?)
 }
 
+/// Writes `value` to `path` as pretty JSON, atomically.
+pub(crate) fn write_json<T: serde::Serialize>(path: &std::path::Path, value: &T) -> Result<()> {
+    let json = serde_json::to_vec_pretty(value).map_err(|source| Error::Json {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    write_atomic(path, &json)
+}
+
 impl From<files::PathError> for Error {
     fn from(e: files::PathError) -> Error {
         Error::Io {

@@ -217,6 +217,8 @@ pub struct Fluid {
 struct Density {
     lambda: f32,
     compression: f32,
+    /// `V sum_j grad W_ij` over the liquid neighbours alone (minus the colour gradient).
+    fluid_gradient: Vec3,
     wall_gradient: Vec3,
     /// Lower bounds of the distance to each solid.
     dist: [f32; MAX_COLLIDERS],
@@ -423,21 +425,19 @@ impl Fluid {
                         if lower >= far {
                             continue;
                         }
-                        let (d, n) = if n0[b] == Vec3::ZERO {
-                            c.distance(p, far)
-                        } else {
-                            (d0[b] + n0[b].dot(p - start[i]), n0[b])
-                        };
+                        let (d, n) = first_order_distance(c, p, start[i], d0[b], n0[b], far);
                         let (phi, dphi) = wall.eval(d);
                         rho += phi;
                         wall_gradient += n * dphi;
                     }
+                    let fluid_gradient = Vec3::from(grad);
                     grad += Vec3A::from(wall_gradient);
                     sq += grad.length_squared();
                     let compression = (rho - 1.0).max(0.0);
                     Density {
                         lambda: -compression / (sq + eps),
                         compression,
+                        fluid_gradient,
                         wall_gradient,
                         dist,
                     }
@@ -483,25 +483,9 @@ impl Fluid {
             .zip(&self.x)
             .map(|(p, x)| (*p - *x) * inv_dt)
             .collect();
-        // The iterations stop right after evaluating the density at `xp`, so `grads` and
-        // `dens` hold the final positions' kernel gradients and densities.
+        // The iterations stop right after evaluating the density at `xp`, so `dens` holds the
+        // final positions' gradients and distance bounds.
         let (tension, adhesion) = (self.tension.as_ref(), self.adhesion.as_ref());
-        // Surface energy: each particle's pull toward denser liquid, from its colour gradient.
-        let pull: Vec<Vec3> = match tension {
-            Some(se) => (0..xp.len())
-                .into_par_iter()
-                .with_min_len(CHUNK)
-                .map(|i| {
-                    let o = nb.offsets[i] as usize;
-                    let mut g = Vec3A::ZERO;
-                    for k in 0..nb.of(i).len() {
-                        g += grads[o + k];
-                    }
-                    se.acceleration(Vec3::from(g))
-                })
-                .collect(),
-            None => Vec::new(),
-        };
         let xsph = cfg.xsph;
         let v_smooth: Vec<Vec3> = (0..xp.len())
             .into_par_iter()
@@ -512,11 +496,9 @@ impl Fluid {
                     let d = (xp[i] - xp[j as usize]).length();
                     acc += (v_new[j as usize] - v_new[i]) * (vol * kernel.value(d));
                 }
-                let mut force = if tension.is_some() {
-                    pull[i]
-                } else {
-                    Vec3::ZERO
-                };
+                // Surface energy: the pull toward denser liquid, from the colour gradient.
+                let mut force =
+                    tension.map_or(Vec3::ZERO, |se| se.acceleration(dens[i].fluid_gradient));
                 if let Some(sf) = adhesion {
                     let p = xp[i];
                     let (d0, n0) = &start_dist[i];
@@ -524,11 +506,7 @@ impl Fluid {
                         if dens[i].dist[b] >= sf.h {
                             continue;
                         }
-                        let (d, n) = if n0[b] == Vec3::ZERO {
-                            c.distance(p, far)
-                        } else {
-                            (d0[b] + n0[b].dot(p - start[i]), n0[b])
-                        };
+                        let (d, n) = first_order_distance(c, p, start[i], d0[b], n0[b], far);
                         force -= n * sf.wall(d);
                     }
                 }
@@ -646,6 +624,18 @@ impl Fluid {
             .collect();
         let mean = c.iter().map(|&x| x as f64).sum::<f64>() / c.len().max(1) as f64;
         (mean, c.iter().copied().fold(0.0f32, f32::max) as f64)
+    }
+}
+
+/// Distance and normal of solid `c` at `p` (m): to first order from those at the iterations'
+/// start (`d0`, `n0` at `p0`), which hold within a substep since displacements are a small
+/// fraction of a spacing; evaluated afresh within `far` where the start had no normal.
+#[inline]
+fn first_order_distance(c: &Placed, p: Vec3, p0: Vec3, d0: f32, n0: Vec3, far: f32) -> (f32, Vec3) {
+    if n0 == Vec3::ZERO {
+        c.distance(p, far)
+    } else {
+        (d0 + n0.dot(p - p0), n0)
     }
 }
 

@@ -21,7 +21,7 @@ use liquids_scene::FramePoses;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{SimConfig, SimReport};
-use crate::{io_err, write_atomic, Error, Result, CODE_VERSION};
+use crate::{io_err, write_json, Error, Result, CODE_VERSION};
 
 /// The `sim.json` document.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -136,11 +136,7 @@ pub fn write_outputs(
     report: &SimReport,
 ) -> Result<()> {
     let poses_path = dir.join("poses.json");
-    let json = serde_json::to_vec_pretty(poses).map_err(|source| Error::Json {
-        path: poses_path.clone(),
-        source,
-    })?;
-    write_atomic(&poses_path, &json)?;
+    write_json(&poses_path, poses)?;
     let meta = SimMeta {
         format: "liquids-sim/1".into(),
         id: cfg.scene.id(),
@@ -159,16 +155,8 @@ pub fn write_outputs(
         wall_time_s: report.wall_time_s,
         threads: report.threads,
     };
-    let json = serde_json::to_vec_pretty(&timing).map_err(|source| Error::Json {
-        path: timing_path.clone(),
-        source,
-    })?;
-    write_atomic(&timing_path, &json)?;
+    write_json(&timing_path, &timing)?;
     let meta_path = dir.join("sim.json");
-    let json = serde_json::to_vec_pretty(&meta).map_err(|source| Error::Json {
-        path: meta_path.clone(),
-        source,
-    })?;
-    write_atomic(&meta_path, &json)?;
+    write_json(&meta_path, &meta)?;
     Ok(())
 }
