@@ -144,30 +144,26 @@ impl DatasetConfig {
                 },
                 test_share: 0.34,
             }),
-            // The quick grid on 9 simulations (each source into each target, 60 and 90 %
-            // fills, all poured fast so the pour lies inside the frames), 48 sequences of 90
-            // frames (3 s around the pour), 3 simulations held out: more simulations, more
-            // sequences and longer ones are where the quick diagnosis says the budget pays.
-            // 160x120 like quick: a network's iteration costs its pixels, and training length
-            // moved held-out F1 most.
+            // The quick grid on all 18 fast pours at 60 and 90 % fills (each source into each
+            // target, poured fast so the pour lies inside the frames), 96 sequences of 90
+            // frames (3 s around the pour), 6 simulations held out. The standard diagnosis
+            // (docs/results/diagnosis-standard/) found the networks over-fit 6 training
+            // simulations (training F1 0.9, held-out 0.3-0.4), so the budget goes to twice the
+            // simulations and sequences rather than to longer training. 160x120 like quick: a
+            // network's iteration costs its pixels.
             "standard" => {
                 let mut c = DatasetConfig::preset("quick")?;
                 c.name = "standard".into();
-                c.scenes = [
-                    "cup-bowl-60-fast",
-                    "cup-dog-dish-90-fast",
-                    "cup-fruit-bowl-60-fast",
-                    "mug-bowl-90-fast",
-                    "mug-dog-dish-60-fast",
-                    "mug-fruit-bowl-90-fast",
-                    "bottle-bowl-60-fast",
-                    "bottle-dog-dish-90-fast",
-                    "bottle-fruit-bowl-60-fast",
-                ]
-                .map(String::from)
-                .to_vec();
+                c.scenes = ["cup", "mug", "bottle"]
+                    .iter()
+                    .flat_map(|src| {
+                        ["bowl", "dog-dish", "fruit-bowl"].iter().flat_map(move |dst| {
+                            ["60", "90"].map(|fill| format!("{src}-{dst}-{fill}-fast"))
+                        })
+                    })
+                    .collect();
                 c.sim_seconds = 5.0;
-                c.sequences = 48;
+                c.sequences = 96;
                 c.frames = [60, 150];
                 c.test_share = 0.34;
                 Ok(c)
@@ -514,7 +510,7 @@ mod tests {
             .unwrap()
             .resolve()
             .unwrap();
-        assert_eq!(s.scenes.len(), 9);
+        assert_eq!(s.scenes.len(), 18);
         assert!(DatasetConfig::preset("huge").is_err());
     }
 

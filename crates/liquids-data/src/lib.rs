@@ -13,6 +13,7 @@
 //! A dataset of real recordings (`liquids real import`, [`real`]) has the same `sequences/`
 //! layout and a `dataset.json` of format `liquids-real/1`.
 
+pub mod augment;
 pub mod config;
 pub mod generate;
 pub mod plan;
@@ -20,6 +21,7 @@ pub mod reader;
 pub mod real;
 pub mod verify;
 
+pub use augment::Augment;
 pub use config::DatasetConfig;
 pub use generate::{generate, Event, Phase, Shard, Summary};
 pub use plan::{plan, DatasetJson, Experiment, Part, SequenceEntry};

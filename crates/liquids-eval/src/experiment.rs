@@ -8,8 +8,8 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use liquids_data::{generate, DatasetConfig, Experiment, Phase, Shard};
-use liquids_nets::training::{latest_checkpoint, train_observed, Task, TrainConfig};
+use liquids_data::{generate, Augment, DatasetConfig, Experiment, Phase, Shard};
+use liquids_nets::training::{latest_checkpoint, train_observed, LrSchedule, Task, TrainConfig};
 use liquids_nets::ModelKind;
 use serde::{Deserialize, Serialize};
 
@@ -55,15 +55,21 @@ pub struct ExperimentPreset {
     pub eval_every: Option<usize>,
     /// LSTM batch.
     pub lstm_batch: usize,
-    /// Learning rate.
+    /// Learning rate (the peak, with a schedule).
     pub lr: f64,
+    /// The learning rate over each run (constant: the paper's).
+    #[serde(default)]
+    pub lr_schedule: LrSchedule,
+    /// Augmentation of every network's training items (off: the paper's).
+    #[serde(default)]
+    pub augment: Augment,
 }
 
 impl ExperimentPreset {
     /// The names [`ExperimentPreset::named`] takes.
     pub const NAMES: [&'static str; 3] = ["quick", "standard", "paper"];
 
-    /// `quick` (minutes on 2 cores), `standard` (under an hour on 2 cores) or `paper` (the
+    /// `quick` (minutes on 2 cores), `standard` (about 1.5 hours on 2 cores) or `paper` (the
     /// paper's schedule, for a GPU cluster).
     pub fn named(name: &str) -> Result<ExperimentPreset> {
         let bad = || Error::File {
@@ -83,6 +89,8 @@ impl ExperimentPreset {
                 lr: 1e-4,
                 cnn_iterations: None,
                 init_chain: true,
+                lr_schedule: LrSchedule::Constant,
+                augment: Augment::default(),
             }),
             "quick" => Ok(ExperimentPreset {
                 name: "quick".into(),
@@ -96,14 +104,20 @@ impl ExperimentPreset {
                 lr: 1e-3,
                 cnn_iterations: Some(480),
                 init_chain: true,
+                lr_schedule: LrSchedule::Constant,
+                augment: Augment::default(),
             }),
-            // Sized for one 2-core machine (under an hour, build apart), spent where the
-            // quick diagnosis says it pays (docs/results/diagnosis-quick/): three times the
-            // simulations and four times the sequences of quick, 90 frames each; each CNN
-            // trained 1,500 iterations (training length moved held-out F1 most), and the
-            // paper's init chain (E1's MF-CNN and LSTM-CNN and E2's LSTM-CNN from E1's CNN,
-            // which doubled to quadrupled them at quick). The MF-CNN window (8) and the LSTM
-            // unroll (12) move toward the paper's 32 as far as the budget allows.
+            // Sized for one 2-core machine (about 1.5 hours, build apart), spent where the
+            // diagnoses say it pays (docs/results/diagnosis-quick/, diagnosis-standard/):
+            // - the data: 18 simulations, 96 sequences (the networks over-fit 6 training
+            //   simulations: training F1 0.9, held-out 0.3-0.4);
+            // - augmentation, a mirror and a colour jitter of 0.2 (E1 CNN best F1 0.324 ->
+            //   0.375 on the 9-simulation data), and a cosine learning-rate decay (0.204 ->
+            //   0.324: no late spike in Adam's loss, the evaluated last weights are good ones);
+            // - each CNN 1,500 iterations, and the paper's init chain (E1's MF-CNN and
+            //   LSTM-CNN and E2's LSTM-CNN from E1's CNN, which doubled to quadrupled them at
+            //   quick). The MF-CNN window (8) and the LSTM unroll (12) move toward the paper's
+            //   32 as far as the budget allows.
             "standard" => Ok(ExperimentPreset {
                 name: "standard".into(),
                 dataset: DatasetConfig::preset("standard").map_err(|_| bad())?,
@@ -116,6 +130,11 @@ impl ExperimentPreset {
                 eval_every: Some(100),
                 lstm_batch: 1,
                 lr: 1e-3,
+                lr_schedule: LrSchedule::Cosine,
+                augment: Augment {
+                    flip: true,
+                    colour: 0.2,
+                },
             }),
             _ => Err(bad()),
         }
@@ -150,6 +169,8 @@ impl ExperimentPreset {
         let mut c = TrainConfig::paper(kind, task, dataset.to_path_buf(), e);
         c.iterations = self.iterations_of(kind);
         c.lr = self.lr;
+        c.lr_schedule = self.lr_schedule;
+        c.augment = self.augment;
         c.net.window = self.window;
         c.batch = match kind {
             ModelKind::Cnn => self.cnn_batch,

@@ -66,7 +66,7 @@ pub fn dataset() -> DatasetConfig {
 
 /// The tiny experiment: [`dataset`] lengthened to 1 s of pour and 8 sequences of 8 frames at
 /// 40x32 (all with liquid), two views; 3 training iterations per network (4 for the CNNs),
-/// the init chain on, scored on the held-out subset at iteration 2 and at the end.
+/// the init chain on, standard's cosine schedule and augmentation, scored on the held-out subset at iteration 2 and at the end.
 pub fn experiment() -> ExperimentPreset {
     let mut d = dataset();
     d.sim_seconds = 1.0;
@@ -88,5 +88,10 @@ pub fn experiment() -> ExperimentPreset {
         eval_every: Some(2),
         lstm_batch: 1,
         lr: 1e-3,
+        lr_schedule: liquids_nets::training::LrSchedule::Cosine,
+        augment: liquids_data::Augment {
+            flip: true,
+            colour: 0.2,
+        },
     }
 }

@@ -26,7 +26,7 @@ use burn::tensor::{Bytes, Device, Int, Tensor, TensorData};
 use liquids_data::reader::{
     shuffled, Dataset, FrameDataset, Input, Loader, RunDataset, Sample, Target,
 };
-use liquids_data::{Experiment, Part};
+use liquids_data::{Augment, Experiment, Part};
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint;
@@ -77,7 +77,10 @@ pub struct TrainConfig {
     pub lr_schedule: LrSchedule,
     /// Loss weights.
     pub loss: LossWeights,
-    /// Seed of the initial weights, the data order and the crops.
+    /// Augmentation of the training items (a mirror, a colour jitter; off: the paper's).
+    #[serde(default)]
+    pub augment: Augment,
+    /// Seed of the initial weights, the data order, the crops and the augmentation.
     pub seed: u64,
     /// A checkpoint every this many iterations (and at the end).
     pub checkpoint_every: usize,
@@ -149,6 +152,7 @@ impl TrainConfig {
             lr: 1e-4,
             lr_schedule: LrSchedule::Constant,
             loss: LossWeights::default(),
+            augment: Augment::default(),
             seed: 0,
             checkpoint_every: 500,
             workers: 2,
@@ -159,6 +163,7 @@ impl TrainConfig {
     /// Checks the values.
     pub fn validate(&self) -> Result<()> {
         self.net.validate()?;
+        self.augment.validate()?;
         let (input, _) = task_io(self.task);
         if input.channels() != self.net.channels {
             return Err(Error::Config(format!(
@@ -697,21 +702,38 @@ pub fn train_observed(
     // The reader: items from the current position on, decoded ahead.
     let n = items.len();
     let todo = cfg.iterations.saturating_sub(state.iteration);
+    // Each item with its reader position, which seeds its augmentation.
     let mut cache = None;
-    let order: Vec<usize> = (0..(todo * cfg.batch) as u64)
-        .map(|k| item_at(state.items + k, n, cfg.seed, &mut cache))
-        .collect();
+    let positions: Arc<Vec<(u64, usize)>> = Arc::new(
+        (0..(todo * cfg.batch) as u64)
+            .map(|k| {
+                let p = state.items + k;
+                (p, item_at(p, n, cfg.seed, &mut cache))
+            })
+            .collect(),
+    );
+    let order: Vec<usize> = (0..positions.len()).collect();
+    let (augment, seed) = (cfg.augment, cfg.seed);
     let mut loader: Box<dyn Iterator<Item = liquids_data::Result<Item>>> = match &items {
         Items::Frames(d) => {
             let d = d.clone();
-            Box::new(Loader::new(order, cfg.workers, 4 * cfg.batch, move |i| {
-                d.get(i).map(|s| vec![s])
+            Box::new(Loader::new(order, cfg.workers, 4 * cfg.batch, move |k| {
+                let (p, i) = positions[k];
+                d.get(i).map(|s| {
+                    let mut item = vec![s];
+                    augment.apply(&mut item, seed, p);
+                    item
+                })
             }))
         }
         Items::Runs(d) => {
             let d = d.clone();
-            Box::new(Loader::new(order, cfg.workers, 2 * cfg.batch, move |i| {
-                d.get(i)
+            Box::new(Loader::new(order, cfg.workers, 2 * cfg.batch, move |k| {
+                let (p, i) = positions[k];
+                d.get(i).map(|mut item| {
+                    augment.apply(&mut item, seed, p);
+                    item
+                })
             }))
         }
     };

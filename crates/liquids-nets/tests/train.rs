@@ -141,10 +141,19 @@ fn the_cnn_learns_to_find_liquid_and_resuming_is_exact() {
     );
     assert!(f1 > 0.3, "F1 at slack 2 = {f1}");
 
-    // Stop at 20 and resume to 40: the same losses as one run of 40.
+    // Stop at 20 and resume to 40: the same losses as one run of 40, augmented (each
+    // item's mirror and colour drawn from its reader position, so a resumed run draws the same).
+    let augmented = |iterations| {
+        let mut c = config(ModelKind::Cnn, &data, iterations);
+        c.augment = liquids_data::Augment {
+            flip: true,
+            colour: 0.2,
+        };
+        c
+    };
     let straight = dir.path().join("straight");
     train(
-        Some(&config(ModelKind::Cnn, &data, 40)),
+        Some(&augmented(40)),
         &straight,
         false,
         None,
@@ -154,7 +163,7 @@ fn the_cnn_learns_to_find_liquid_and_resuming_is_exact() {
     .unwrap();
     let split = dir.path().join("split");
     train(
-        Some(&config(ModelKind::Cnn, &data, 20)),
+        Some(&augmented(20)),
         &split,
         false,
         None,

@@ -55,6 +55,13 @@ pub struct Args {
     /// the run).
     #[arg(long, value_parser = crate::names::names(&LrSchedule::ALL, LrSchedule::name))]
     lr_schedule: Option<LrSchedule>,
+    /// Mirror each training item left-right with probability 1/2 (input and labels together).
+    #[arg(long)]
+    flip: bool,
+    /// Colour jitter J in [0, 0.5]: each RGB channel of a training item scaled by a factor in
+    /// [1-J, 1+J] and shifted by one offset in [-J/2, J/2] (detection and both; 0: off).
+    #[arg(long, value_name = "J", default_value_t = 0.0)]
+    colour_jitter: f32,
     /// Loss weights of liquid and other pixels, POSITIVE,NEGATIVE (the paper's 1.0,0.1).
     #[arg(long, value_name = "POS,NEG", value_parser = parse_weights)]
     loss_weights: Option<liquids_nets::loss::LossWeights>,
@@ -223,6 +230,10 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         if let Some(w) = a.loss_weights {
             cfg.loss = w;
         }
+        cfg.augment = liquids_data::Augment {
+            flip: a.flip,
+            colour: a.colour_jitter,
+        };
         cfg.eval_every = a.eval_every;
         pb.set_length(cfg.iterations as u64);
         let held = subset(&cfg)?;
