@@ -57,6 +57,11 @@ pub struct ExperimentPreset {
     pub lstm_batch: usize,
     /// Learning rate (the peak, with a schedule).
     pub lr: f64,
+    /// Learning rate of the networks that start from another's trained weights (with the
+    /// init chain: E1's MF-CNN and LSTM-CNN, E2's LSTM-CNN; always E4), when it differs
+    /// from `lr`: fine-tuning at a CNN's rate undoes what the trunk learnt.
+    #[serde(default)]
+    pub init_lr: Option<f64>,
     /// The learning rate over each run (constant: the paper's).
     #[serde(default)]
     pub lr_schedule: LrSchedule,
@@ -89,6 +94,7 @@ impl ExperimentPreset {
                 lr: 1e-4,
                 cnn_iterations: None,
                 init_chain: true,
+                init_lr: None,
                 lr_schedule: LrSchedule::Constant,
                 augment: Augment::default(),
             }),
@@ -104,6 +110,7 @@ impl ExperimentPreset {
                 lr: 1e-3,
                 cnn_iterations: Some(480),
                 init_chain: true,
+                init_lr: None,
                 lr_schedule: LrSchedule::Constant,
                 augment: Augment::default(),
             }),
@@ -114,6 +121,8 @@ impl ExperimentPreset {
             // - augmentation, a mirror and a colour jitter of 0.2 (E1 CNN best F1 0.324 ->
             //   0.375 on the 9-simulation data), and a cosine learning-rate decay (0.204 ->
             //   0.324: no late spike in Adam's loss, the evaluated last weights are good ones);
+            // - the networks that start from E1's CNN or LSTM-CNN fine-tune at lr 3e-4 (E1
+            //   MF-CNN from the standard CNN: 0.456 at 1e-3, 0.647 at 3e-4, 0.635 at 1e-4);
             // - each CNN 1,500 iterations, and the paper's init chain (E1's MF-CNN and
             //   LSTM-CNN and E2's LSTM-CNN from E1's CNN, which doubled to quadrupled them at
             //   quick). The MF-CNN window (8) and the LSTM unroll (12) move toward the paper's
@@ -130,6 +139,7 @@ impl ExperimentPreset {
                 eval_every: Some(100),
                 lstm_batch: 1,
                 lr: 1e-3,
+                init_lr: Some(3e-4),
                 lr_schedule: LrSchedule::Cosine,
                 augment: Augment {
                     flip: true,
@@ -197,6 +207,9 @@ impl ExperimentPreset {
             }
             _ => None,
         };
+        if let (Some(_), Some(lr)) = (&c.init, self.init_lr) {
+            c.lr = lr;
+        }
         c
     }
 
@@ -583,7 +596,7 @@ fn report(
     let d = &preset.dataset;
     let _ = writeln!(
         s,
-        "Setup: {} simulations, {} sequences of {} frames at {}x{} ({} spp); {} training iterations per CNN and {} per MF-CNN and LSTM-CNN (CNN batch {}, MF-CNN window {}, LSTM-CNN unroll {} / {} batch {}), Adam lr {}; {}. Test sets hold out whole simulations. Metric: pixel precision/recall at slack (Euclidean), micro-averaged over all test frames.\n",
+        "Setup: {} simulations, {} sequences of {} frames at {}x{} ({} spp); {} training iterations per CNN and {} per MF-CNN and LSTM-CNN (CNN batch {}, MF-CNN window {}, LSTM-CNN unroll {} / {} batch {}), Adam lr {}{}{}; {}; {}. Test sets hold out whole simulations. Metric: pixel precision/recall at slack (Euclidean), micro-averaged over all test frames.\n",
         if d.scenes.iter().any(|x| x == "all") { 81 } else { d.scenes.len() },
         d.sequences,
         d.frames[1] - d.frames[0],
@@ -598,6 +611,22 @@ fn report(
         preset.unroll[1],
         preset.lstm_batch,
         preset.lr,
+        match preset.init_lr {
+            Some(lr) => format!(" ({lr} for the networks started from another's weights)"),
+            None => String::new(),
+        },
+        match preset.lr_schedule {
+            LrSchedule::Constant => "",
+            LrSchedule::Cosine => " with a cosine decay to 0",
+        },
+        match (preset.augment.flip, preset.augment.colour) {
+            (false, c) if c == 0.0 => "no augmentation".to_string(),
+            (true, c) if c == 0.0 => "training items mirrored left-right at random".to_string(),
+            (false, c) => format!("a colour jitter of {c} on the training items"),
+            (true, c) => format!(
+                "training items mirrored left-right at random and colour-jittered by {c}"
+            ),
+        },
         if preset.init_chain {
             "E1's MF-CNN and LSTM-CNN and E2's LSTM-CNN start from E1's CNN, E4 from E1's LSTM-CNN, E3 at random"
         } else {

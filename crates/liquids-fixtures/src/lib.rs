@@ -88,6 +88,7 @@ pub fn experiment() -> ExperimentPreset {
         eval_every: Some(2),
         lstm_batch: 1,
         lr: 1e-3,
+        init_lr: Some(5e-4),
         lr_schedule: liquids_nets::training::LrSchedule::Cosine,
         augment: liquids_data::Augment {
             flip: true,
