@@ -157,9 +157,11 @@ impl DatasetConfig {
                 c.scenes = ["cup", "mug", "bottle"]
                     .iter()
                     .flat_map(|src| {
-                        ["bowl", "dog-dish", "fruit-bowl"].iter().flat_map(move |dst| {
-                            ["60", "90"].map(|fill| format!("{src}-{dst}-{fill}-fast"))
-                        })
+                        ["bowl", "dog-dish", "fruit-bowl"]
+                            .iter()
+                            .flat_map(move |dst| {
+                                ["60", "90"].map(|fill| format!("{src}-{dst}-{fill}-fast"))
+                            })
                     })
                     .collect();
                 c.sim_seconds = 5.0;

@@ -74,7 +74,7 @@ impl ExperimentPreset {
     /// The names [`ExperimentPreset::named`] takes.
     pub const NAMES: [&'static str; 3] = ["quick", "standard", "paper"];
 
-    /// `quick` (minutes on 2 cores), `standard` (about 1.5 hours on 2 cores) or `paper` (the
+    /// `quick` (minutes on 2 cores), `standard` (about an hour on 2 cores) or `paper` (the
     /// paper's schedule, for a GPU cluster).
     pub fn named(name: &str) -> Result<ExperimentPreset> {
         let bad = || Error::File {
@@ -114,7 +114,7 @@ impl ExperimentPreset {
                 lr_schedule: LrSchedule::Constant,
                 augment: Augment::default(),
             }),
-            // Sized for one 2-core machine (about 1.5 hours, build apart), spent where the
+            // Sized for one 2-core machine (about an hour, build apart), spent where the
             // diagnoses say it pays (docs/results/diagnosis-quick/, diagnosis-standard/):
             // - the data: 18 simulations, 96 sequences (the networks over-fit 6 training
             //   simulations: training F1 0.9, held-out 0.3-0.4);

@@ -162,15 +162,7 @@ fn the_cnn_learns_to_find_liquid_and_resuming_is_exact() {
     )
     .unwrap();
     let split = dir.path().join("split");
-    train(
-        Some(&augmented(20)),
-        &split,
-        false,
-        None,
-        &dev,
-        &mut |_| {},
-    )
-    .unwrap();
+    train(Some(&augmented(20)), &split, false, None, &dev, &mut |_| {}).unwrap();
     train(None, &split, true, Some(40), &dev, &mut |_| {}).unwrap();
     assert_eq!(losses(&straight), losses(&split));
     assert_eq!(
