@@ -39,10 +39,15 @@ pub struct ExperimentPreset {
     pub cnn_iterations: Option<usize>,
     /// The paper's init chain: E1's MF-CNN and LSTM-CNN and E2's LSTM-CNN start from E1's
     /// trained CNN (every tensor whose name and shape fit: the trunk, the second 1x1 layer and
-    /// the deconvolution), as the paper's LSTM-CNN and full-image networks start from its
-    /// CNN. E4 always starts from E1's LSTM-CNN; E3's tracking networks start at random.
+    /// the deconvolution; the MF-CNN also the first 1x1 layer, as its last frame's slice), as
+    /// the paper's LSTM-CNN and full-image networks start from its CNN. E4 always starts from
+    /// E1's LSTM-CNN; E3's tracking networks start at random unless `tracking_chain`.
     #[serde(default)]
     pub init_chain: bool,
+    /// The same chain for tracking: E3's MF-CNN and LSTM-CNN start from E3's trained CNN
+    /// (the paper trains E3's networks from random weights).
+    #[serde(default)]
+    pub tracking_chain: bool,
     /// CNN batch.
     pub cnn_batch: usize,
     /// MF-CNN window.
@@ -62,6 +67,13 @@ pub struct ExperimentPreset {
     /// from `lr`: fine-tuning at a CNN's rate undoes what the trunk learnt.
     #[serde(default)]
     pub init_lr: Option<f64>,
+    /// The trunk's learning rate, as a fraction of the network's own, for the networks that
+    /// start from another's trained weights (the same networks as `init_lr`); `None`: 1, one
+    /// rate for every layer (the paper's). At 0 their trunk is frozen: only the layers they
+    /// add to it (the MF-CNN's fusion, the LSTM) and the head learn, as in fine-tuning a
+    /// pre-trained backbone, and the trunk's backward pass is not computed.
+    #[serde(default)]
+    pub init_trunk_lr: Option<f64>,
     /// The learning rate over each run (constant: the paper's).
     #[serde(default)]
     pub lr_schedule: LrSchedule,
@@ -94,7 +106,9 @@ impl ExperimentPreset {
                 lr: 1e-4,
                 cnn_iterations: None,
                 init_chain: true,
+                tracking_chain: false,
                 init_lr: None,
+                init_trunk_lr: None,
                 lr_schedule: LrSchedule::Constant,
                 augment: Augment::default(),
             }),
@@ -110,7 +124,9 @@ impl ExperimentPreset {
                 lr: 1e-3,
                 cnn_iterations: Some(480),
                 init_chain: true,
+                tracking_chain: true,
                 init_lr: None,
+                init_trunk_lr: Some(0.0),
                 lr_schedule: LrSchedule::Constant,
                 augment: Augment::default(),
             }),
@@ -121,25 +137,33 @@ impl ExperimentPreset {
             // - augmentation, a mirror and a colour jitter of 0.2 (E1 CNN best F1 0.324 ->
             //   0.375 on the 9-simulation data), and a cosine learning-rate decay (0.204 ->
             //   0.324: no late spike in Adam's loss, the evaluated last weights are good ones);
-            // - the networks that start from E1's CNN or LSTM-CNN fine-tune at lr 3e-4 (E1
-            //   MF-CNN from the standard CNN: 0.456 at 1e-3, 0.647 at 3e-4, 0.635 at 1e-4);
             // - each CNN 1,500 iterations, and the paper's init chain (E1's MF-CNN and
             //   LSTM-CNN and E2's LSTM-CNN from E1's CNN, which doubled to quadrupled them at
-            //   quick). The MF-CNN window (8) and the LSTM unroll (12) move toward the paper's
-            //   32 as far as the budget allows.
+            //   quick), extended to tracking (E3's MF-CNN and LSTM-CNN from E3's CNN: E3
+            //   LSTM-CNN 0.867 at random, 0.911 from the CNN);
+            // - the networks that start from another's weights keep that trunk frozen and
+            //   train what they add at lr 1e-3 (E1 LSTM-CNN: 0.559 fine-tuning everything at
+            //   3e-4, 0.570 with the trunk at 0.1 of it, 0.605 frozen, 0.627 frozen at 1e-3);
+            //   the MF-CNN starts as its CNN on the last frame (0.647 -> 0.728);
+            // - 600 iterations for the networks that are not CNNs: with the trunk frozen they
+            //   under-fit at 300 and cost less (E1 LSTM-CNN 0.627 -> 0.697);
+            // - the MF-CNN window (8) and the LSTM unroll (12) move toward the paper's 32 as
+            //   far as the budget allows.
             "standard" => Ok(ExperimentPreset {
                 name: "standard".into(),
                 dataset: DatasetConfig::preset("standard").map_err(|_| bad())?,
-                iterations: 300,
+                iterations: 600,
                 cnn_iterations: Some(1500),
                 init_chain: true,
+                tracking_chain: true,
                 cnn_batch: 4,
                 window: 8,
                 unroll: [12, 12],
                 eval_every: Some(100),
                 lstm_batch: 1,
                 lr: 1e-3,
-                init_lr: Some(3e-4),
+                init_lr: None,
+                init_trunk_lr: Some(0.0),
                 lr_schedule: LrSchedule::Cosine,
                 augment: Augment {
                     flip: true,
@@ -205,10 +229,18 @@ impl ExperimentPreset {
             {
                 Some(out.join("runs/e1-cnn"))
             }
+            (Experiment::E3, ModelKind::MfCnn | ModelKind::Lstm) if self.tracking_chain => {
+                Some(out.join("runs/e3-cnn"))
+            }
             _ => None,
         };
-        if let (Some(_), Some(lr)) = (&c.init, self.init_lr) {
-            c.lr = lr;
+        if c.init.is_some() {
+            if let Some(lr) = self.init_lr {
+                c.lr = lr;
+            }
+            if let Some(f) = self.init_trunk_lr {
+                c.trunk_lr = f;
+            }
         }
         c
     }
@@ -611,9 +643,13 @@ fn report(
         preset.unroll[1],
         preset.lstm_batch,
         preset.lr,
-        match preset.init_lr {
-            Some(lr) => format!(" ({lr} for the networks started from another's weights)"),
-            None => String::new(),
+        match (preset.init_lr, preset.init_trunk_lr) {
+            (Some(lr), None) => format!(" ({lr} for the networks started from another's weights)"),
+            (Some(lr), Some(f)) if f == 0.0 => format!(" ({lr}, their trunk frozen, for the networks started from another's weights)"),
+            (None, Some(f)) if f == 0.0 => " (the networks started from another's weights with their trunk frozen)".to_string(),
+            (Some(lr), Some(f)) => format!(" ({lr}, the trunk at {f} of it, for the networks started from another's weights)"),
+            (None, Some(f)) => format!(" (the trunk at {f} of it for the networks started from another's weights)"),
+            (None, None) => String::new(),
         },
         match preset.lr_schedule {
             LrSchedule::Constant => "",
@@ -627,10 +663,11 @@ fn report(
                 "training items mirrored left-right at random and colour-jittered by {c}"
             ),
         },
-        if preset.init_chain {
-            "E1's MF-CNN and LSTM-CNN and E2's LSTM-CNN start from E1's CNN, E4 from E1's LSTM-CNN, E3 at random"
-        } else {
-            "E4 starts from E1's LSTM-CNN, the others at random"
+        match (preset.init_chain, preset.tracking_chain) {
+            (true, false) => "E1's MF-CNN and LSTM-CNN and E2's LSTM-CNN start from E1's CNN, E4 from E1's LSTM-CNN, E3 at random",
+            (true, true) => "E1's MF-CNN and LSTM-CNN and E2's LSTM-CNN start from E1's CNN, E3's MF-CNN and LSTM-CNN from E3's CNN, E4 from E1's LSTM-CNN",
+            (false, true) => "E3's MF-CNN and LSTM-CNN start from E3's CNN, E4 from E1's LSTM-CNN, the others at random",
+            (false, false) => "E4 starts from E1's LSTM-CNN, the others at random",
         }
     );
     let _ = writeln!(s, "| experiment | network | task | test sequences | best F1 slack 0 | 1 | 2 | 95 % CI at 2 | 4 | 8 | AP slack 2 |");

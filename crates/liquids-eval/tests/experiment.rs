@@ -47,21 +47,26 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
     assert_eq!(init("e1-mfcnn"), (Some("e1-cnn".into()), 3.into()));
     assert_eq!(init("e1-lstm"), (Some("e1-cnn".into()), 3.into()));
     assert_eq!(init("e4-lstm"), (Some("e1-lstm".into()), 3.into()));
-    assert_eq!(init("e3-lstm"), (None, 3.into()));
+    assert_eq!(init("e3-lstm"), (Some("e3-cnn".into()), 3.into()));
+    assert_eq!(init("e3-mfcnn"), (Some("e3-cnn".into()), 3.into()));
     assert_eq!(init("e3-cnn"), (None, 4.into()));
-    // The networks that start from another's weights fine-tune at `init_lr`; every run
-    // records the preset's schedule and augmentation.
-    for (name, lr) in [
-        ("e1-cnn", preset.lr),
-        ("e1-lstm", preset.init_lr.unwrap()),
-        ("e4-lstm", preset.init_lr.unwrap()),
-        ("e3-mfcnn", preset.lr),
+    // The networks that start from another's weights fine-tune at `init_lr`, their trunk at
+    // `init_trunk_lr` of it (frozen in `tiny`); every run records the preset's schedule and
+    // augmentation.
+    let (fine, trunk) = (preset.init_lr.unwrap(), preset.init_trunk_lr.unwrap());
+    for (name, lr, trunk_lr) in [
+        ("e1-cnn", preset.lr, 1.0),
+        ("e1-lstm", fine, trunk),
+        ("e4-lstm", fine, trunk),
+        ("e3-mfcnn", fine, trunk),
+        ("e3-cnn", preset.lr, 1.0),
     ] {
         let c: liquids_nets::training::TrainConfig = serde_json::from_str(
             &std::fs::read_to_string(out.join("runs").join(name).join("config.json")).unwrap(),
         )
         .unwrap();
         assert_eq!(c.lr, lr, "{name}");
+        assert_eq!(c.trunk_lr, trunk_lr, "{name}");
         assert_eq!(c.lr_schedule, preset.lr_schedule, "{name}");
         assert_eq!(c.augment, preset.augment, "{name}");
     }

@@ -82,6 +82,7 @@ pub fn experiment() -> ExperimentPreset {
         iterations: 3,
         cnn_iterations: Some(4),
         init_chain: true,
+        tracking_chain: true,
         cnn_batch: 2,
         window: 2,
         unroll: [3, 3],
@@ -89,6 +90,7 @@ pub fn experiment() -> ExperimentPreset {
         lstm_batch: 1,
         lr: 1e-3,
         init_lr: Some(5e-4),
+        init_trunk_lr: Some(0.0),
         lr_schedule: liquids_nets::training::LrSchedule::Cosine,
         augment: liquids_data::Augment {
             flip: true,

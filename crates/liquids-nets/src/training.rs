@@ -75,6 +75,12 @@ pub struct TrainConfig {
     /// How the learning rate changes over the run.
     #[serde(default)]
     pub lr_schedule: LrSchedule,
+    /// The trunk's learning rate as a fraction of `lr`, in [0, 1] (1: one rate for every
+    /// layer, the paper's). A network that starts from another's trained trunk and adds new
+    /// layers (the MF-CNN's fusion, the LSTM) can fine-tune the trunk more gently than the new
+    /// layers learn; at 0 the trunk is frozen, and its backward pass is not computed.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub trunk_lr: f64,
     /// Loss weights.
     pub loss: LossWeights,
     /// Augmentation of the training items (a mirror, a colour jitter; off: the paper's).
@@ -91,6 +97,14 @@ pub struct TrainConfig {
     /// scoring itself is the caller's ([`train_observed`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eval_every: Option<usize>,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn is_one(v: &f64) -> bool {
+    *v == 1.0
 }
 
 /// The learning rate over a run of `T` iterations.
@@ -151,6 +165,7 @@ impl TrainConfig {
             bptt: 32,
             lr: 1e-4,
             lr_schedule: LrSchedule::Constant,
+            trunk_lr: 1.0,
             loss: LossWeights::default(),
             augment: Augment::default(),
             seed: 0,
@@ -189,6 +204,12 @@ impl TrainConfig {
         }
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return Err(Error::Config(format!("lr = {}: must be positive", self.lr)));
+        }
+        if !(0.0..=1.0).contains(&self.trunk_lr) {
+            return Err(Error::Config(format!(
+                "trunk_lr = {}: must be in [0, 1] (a fraction of lr)",
+                self.trunk_lr
+            )));
         }
         Ok(())
     }
@@ -422,7 +443,7 @@ fn step(
     lr: f64,
     device: &Device,
 ) -> Result<(Net, f64)> {
-    match net {
+    match freeze_if(net, cfg.trunk_lr) {
         Net::Cnn(m) => {
             let frames: Vec<&Sample> = batch.iter().map(|i| &i[0]).collect();
             let loss = weighted_loss(
@@ -431,8 +452,11 @@ fn step(
                 cfg.loss,
             );
             let l = loss.clone().into_scalar::<f32>() as f64;
-            let grads = GradientsParams::from_grads(loss.backward(), &m);
-            Ok((Net::Cnn(optim.step(lr, m, grads)), l))
+            let grads = loss.backward();
+            Ok((
+                Net::Cnn(update(optim, lr, cfg.trunk_lr, m, |m| &m.trunk, grads)),
+                l,
+            ))
         }
         Net::MfCnn(m) => {
             let w = batch[0].len();
@@ -459,8 +483,11 @@ fn step(
             let last: Vec<&Sample> = batch.iter().map(|i| &i[w - 1]).collect();
             let loss = weighted_loss(m.forward(x), stack_target(&last, device), cfg.loss);
             let l = loss.clone().into_scalar::<f32>() as f64;
-            let grads = GradientsParams::from_grads(loss.backward(), &m);
-            Ok((Net::MfCnn(optim.step(lr, m, grads)), l))
+            let grads = loss.backward();
+            Ok((
+                Net::MfCnn(update(optim, lr, cfg.trunk_lr, m, |m| &m.trunk, grads)),
+                l,
+            ))
         }
         Net::Lstm(mut m) => {
             let t_len = batch[0].len();
@@ -489,8 +516,8 @@ fn step(
                 }
                 let loss = Tensor::cat(losses, 0).mean();
                 let l = loss.clone().into_scalar::<f32>() as f64;
-                let grads = GradientsParams::from_grads(loss.backward(), &m);
-                m = optim.step(lr, m, grads);
+                let grads = loss.backward();
+                m = update(optim, lr, cfg.trunk_lr, m, |m| &m.trunk, grads);
                 total += l;
                 chunks += 1;
                 // Truncate: carry the state's values, not its history.
@@ -504,6 +531,59 @@ fn step(
             Ok((Net::Lstm(m), total / chunks as f64))
         }
     }
+}
+
+/// The network with its trunk's parameters off the autodiff graph (`trunk_lr` 0): no
+/// gradient, and no backward pass through the trunk.
+fn freeze_trunk(net: Net) -> Net {
+    match net {
+        Net::Cnn(mut m) => {
+            m.trunk = m.trunk.no_grad();
+            Net::Cnn(m)
+        }
+        Net::MfCnn(mut m) => {
+            m.trunk = m.trunk.no_grad();
+            Net::MfCnn(m)
+        }
+        Net::Lstm(mut m) => {
+            m.trunk = m.trunk.no_grad();
+            Net::Lstm(m)
+        }
+    }
+}
+
+/// `net`, its trunk frozen when `trunk_lr` is 0.
+fn freeze_if(net: Net, trunk_lr: f64) -> Net {
+    if trunk_lr == 0.0 {
+        freeze_trunk(net)
+    } else {
+        net
+    }
+}
+
+/// One Adam step of `m` from `grads`: the trunk's parameters (`trunk(&m)`) at
+/// `lr * trunk_lr`, the others at `lr`. With `trunk_lr` 1 it is one step over every
+/// parameter, as before the option existed (the same bytes).
+fn update<M: burn::module::Module>(
+    optim: &mut ModuleOptimizer,
+    lr: f64,
+    trunk_lr: f64,
+    m: M,
+    trunk: impl Fn(&M) -> &crate::model::Trunk,
+    mut grads: burn::tensor::Gradients,
+) -> M {
+    if trunk_lr == 1.0 {
+        let all = GradientsParams::from_grads(grads, &m);
+        return optim.step(lr, m, all);
+    }
+    let of_trunk = GradientsParams::from_module(&mut grads, trunk(&m));
+    let rest = GradientsParams::from_grads(grads, &m);
+    let m = if of_trunk.is_empty() {
+        m
+    } else {
+        optim.step(lr * trunk_lr, m, of_trunk)
+    };
+    optim.step(lr, m, rest)
 }
 
 /// Paths of a run directory.
@@ -530,13 +610,33 @@ fn init_weights(path: &Path) -> Result<(crate::weights::Weights, PathBuf)> {
 }
 
 /// Loads into `net` every tensor of `w` whose name and shape it has; the number loaded.
+///
+/// An MF-CNN started from a CNN also takes the CNN's first 1x1 layer, as the slice of its own
+/// (over the window's concatenated features) that reads the last frame, the one it predicts,
+/// with zeros for the other frames: it starts as exactly the CNN applied to the last frame
+/// (Net2Net's function-preserving initialisation, Chen et al. 2016), and learns from there
+/// what the earlier frames add, instead of starting its fusion layer at random below the CNN
+/// it came from.
 fn init_from(net: Net, w: &crate::weights::Weights, file: &Path) -> Result<(Net, usize)> {
     let have = checkpoint::weights_of(&net);
-    let usable: crate::weights::Weights = w
+    let mut usable: crate::weights::Weights = w
         .iter()
         .filter(|(k, t)| have.get(*k).is_some_and(|h| h.shape == t.shape))
         .map(|(k, t)| (k.clone(), t.clone()))
         .collect();
+    if let (Net::MfCnn(_), Some(mine), Some(cnn), Some(bias)) = (
+        &net,
+        have.get("fc1.weight"),
+        w.get("fc1.weight"),
+        w.get("fc1.bias"),
+    ) {
+        if let Some(fused) = last_frame_fusion(&mine.shape, cnn) {
+            usable.insert("fc1.weight".into(), fused);
+            if have.get("fc1.bias").is_some_and(|h| h.shape == bias.shape) {
+                usable.insert("fc1.bias".into(), bias.clone());
+            }
+        }
+    }
     if usable.is_empty() {
         return Err(Error::Config(format!(
             "{}: no tensor fits this network",
@@ -548,6 +648,29 @@ fn init_from(net: Net, w: &crate::weights::Weights, file: &Path) -> Result<(Net,
     let n = usable.len();
     all.extend(usable);
     Ok((checkpoint::load_weights(net, &all, file)?, n))
+}
+
+/// The MF-CNN's fusion weights `[out, T * c, 1, 1]` (`shape`) that read only the last of `T`
+/// frames through a CNN's first 1x1 layer `[out, c, 1, 1]`; `None` when the shapes do not
+/// fit that way.
+fn last_frame_fusion(
+    shape: &[usize],
+    cnn: &crate::weights::Named,
+) -> Option<crate::weights::Named> {
+    let (&[out, tc, 1, 1], &[o, c, 1, 1]) = (shape, cnn.shape.as_slice()) else {
+        return None;
+    };
+    if o != out || c == 0 || tc % c != 0 || tc == c {
+        return None;
+    }
+    let mut values = vec![0.0f32; out * tc];
+    for r in 0..out {
+        values[r * tc + tc - c..(r + 1) * tc].copy_from_slice(&cnn.values[r * c..(r + 1) * c]);
+    }
+    Some(crate::weights::Named {
+        shape: shape.to_vec(),
+        values,
+    })
 }
 
 fn save_checkpoint(
@@ -796,6 +919,7 @@ pub fn train_observed(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use burn::tensor::s;
 
     #[test]
     fn the_cosine_schedule_falls_from_lr_to_near_zero_and_constant_stays() {
@@ -819,5 +943,87 @@ mod tests {
         v.as_object_mut().unwrap().remove("lr_schedule");
         let back: TrainConfig = serde_json::from_value(v).unwrap();
         assert_eq!(back.lr_schedule, LrSchedule::Constant);
+    }
+
+    fn net(kind: ModelKind, window: usize, device: &Device, seed: u64) -> Net {
+        let cfg = NetConfig {
+            kind,
+            channels: 3,
+            layers: 5,
+            window,
+        };
+        init_locked(&cfg, device, Some(seed))
+    }
+
+    fn values(t: Tensor<4>) -> Vec<f32> {
+        t.into_data().try_to_vec::<f32>().unwrap()
+    }
+
+    #[test]
+    fn an_mf_cnn_started_from_a_cnn_is_that_cnn_on_its_last_frame() {
+        let dev = Device::flex();
+        let Net::Cnn(cnn) = net(ModelKind::Cnn, 1, &dev, 1) else {
+            unreachable!()
+        };
+        let w = checkpoint::weights_of(&Net::Cnn(cnn.clone()));
+        let (mf, n) = init_from(net(ModelKind::MfCnn, 3, &dev, 2), &w, Path::new("cnn")).unwrap();
+        // The trunk, both 1x1 layers (the first as the last frame's slice) and the deconv.
+        assert_eq!(n, w.len());
+        let Net::MfCnn(mf) = mf else { unreachable!() };
+        let x = Tensor::<5>::random([2, 3, 3, 24, 32], burn::tensor::Distribution::Default, &dev);
+        let last = x
+            .clone()
+            .slice(s![.., 2..3, .., .., ..])
+            .reshape([2, 3, 24, 32]);
+        let (a, b) = (values(mf.forward(x)), values(cnn.forward(last)));
+        let worst = a
+            .iter()
+            .zip(&b)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f32::max);
+        assert!(worst < 1e-5, "MF-CNN differs from its CNN by {worst}");
+        // The earlier frames' weights are zero, not left at random.
+        let fused = &checkpoint::weights_of(&Net::MfCnn(mf))["fc1.weight"];
+        assert_eq!(fused.shape, [64, 96, 1, 1]);
+        assert!(fused.values[..64].iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn a_trunk_at_a_fraction_of_the_rate_moves_by_that_fraction_and_at_zero_stays() {
+        let dev = Device::flex().autodiff();
+        let x = Tensor::<4>::random([1, 3, 24, 32], burn::tensor::Distribution::Default, &dev);
+        let lr = 1e-3;
+        for trunk_lr in [1.0, 0.1, 0.0] {
+            let start = freeze_if(net(ModelKind::Cnn, 1, &dev, 3), trunk_lr);
+            let before = checkpoint::weights_of(&start);
+            let Net::Cnn(m) = start else { unreachable!() };
+            let grads = m.forward(x.clone()).powi_scalar(2).mean().backward();
+            let mut optim = adam();
+            let after = checkpoint::weights_of(&Net::Cnn(update(
+                &mut optim,
+                lr,
+                trunk_lr,
+                m,
+                |m| &m.trunk,
+                grads,
+            )));
+            // Adam's first step moves a parameter by about the rate, whatever its gradient.
+            let moved = |name: &str| {
+                let (a, b) = (&before[name].values, &after[name].values);
+                a.iter()
+                    .zip(b)
+                    .map(|(p, q)| (p - q).abs() as f64)
+                    .fold(0.0, f64::max)
+            };
+            let (trunk, head) = (moved("trunk.convs.0.weight"), moved("fc1.weight"));
+            assert!((head / lr - 1.0).abs() < 0.01, "head moved {head}");
+            assert!(
+                (trunk / lr - trunk_lr).abs() < 0.01,
+                "trunk at {trunk_lr}: moved {trunk}"
+            );
+        }
+        let mut c = TrainConfig::paper(ModelKind::Cnn, Task::Detection, "d".into(), Experiment::E1);
+        c.trunk_lr = 1.5;
+        assert!(c.validate().unwrap_err().to_string().contains("trunk_lr"));
     }
 }

@@ -32,9 +32,10 @@ pub struct Args {
     labels: Option<PathBuf>,
     /// detection (visible liquid, A = 255), tracking (all liquid from the segmented map; with a
     /// network) or both (all liquid from RGB; with a network); with --predictions, tracking
-    /// and both score against all liquid (B = 255).
-    #[arg(long, default_value = "detection", value_parser = names(&Target::ALL, Target::name))]
-    task: Target,
+    /// and both score against all liquid (B = 255). Default: with --run, the run's task (its
+    /// config.json); otherwise detection.
+    #[arg(long, value_parser = names(&Target::ALL, Target::name))]
+    task: Option<Target>,
     /// With --run/--checkpoint: 95 % confidence intervals from this many resamples of the test
     /// sequences (written to bootstrap.json).
     #[arg(long)]
@@ -72,7 +73,11 @@ fn parse_videos(s: &str) -> std::result::Result<Videos, String> {
 }
 
 pub fn run(a: Args, _quiet: bool) -> Result<()> {
-    let task = a.task;
+    let task = match (a.task, &a.run) {
+        (Some(t), _) => t,
+        (None, Some(run)) => run_task(run)?,
+        (None, None) => Target::Detection,
+    };
     if a.slack.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
         anyhow::bail!(
             "--slack {:?}: slack levels must be non-negative numbers",
@@ -207,6 +212,16 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
     Ok(())
 }
 
+/// The task a training run was trained for (its `config.json`).
+fn run_task(run: &std::path::Path) -> Result<Target> {
+    let path = run.join("config.json");
+    let cfg: liquids_nets::training::TrainConfig = serde_json::from_str(
+        &std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?,
+    )
+    .with_context(|| format!("{}", path.display()))?;
+    Ok(cfg.task)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -217,5 +232,27 @@ mod tests {
         assert_eq!(parse_videos("12"), Ok(Videos::First(12)));
         assert_eq!(parse_videos("all"), Ok(Videos::All));
         assert!(parse_videos("some").unwrap_err().contains("\"some\""));
+    }
+
+    #[test]
+    fn a_run_is_scored_for_the_task_it_was_trained_for() {
+        let d = tempfile::tempdir().unwrap();
+        let cfg = liquids_nets::training::TrainConfig::paper(
+            liquids_nets::ModelKind::Lstm,
+            Target::Tracking,
+            "dataset".into(),
+            Experiment::E3,
+        );
+        std::fs::write(
+            d.path().join("config.json"),
+            serde_json::to_string(&cfg).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(run_task(d.path()).unwrap(), Target::Tracking);
+        let missing = run_task(&d.path().join("nothing")).unwrap_err();
+        assert!(
+            format!("{missing:#}").contains("config.json"),
+            "{missing:#}"
+        );
     }
 }

@@ -55,6 +55,11 @@ pub struct Args {
     /// the run).
     #[arg(long, value_parser = crate::names::names(&LrSchedule::ALL, LrSchedule::name))]
     lr_schedule: Option<LrSchedule>,
+    /// The trunk's learning rate as a fraction F of --lr, in [0, 1] (1: one rate, the
+    /// paper's; 0: the trunk frozen, e.g. fine-tuning only the layers a network adds to the
+    /// trunk it was started from with --init).
+    #[arg(long, value_name = "F")]
+    trunk_lr: Option<f64>,
     /// Mirror each training item left-right with probability 1/2 (input and labels together).
     #[arg(long)]
     flip: bool,
@@ -226,6 +231,9 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         }
         if let Some(v) = a.lr_schedule {
             cfg.lr_schedule = v;
+        }
+        if let Some(v) = a.trunk_lr {
+            cfg.trunk_lr = v;
         }
         if let Some(w) = a.loss_weights {
             cfg.loss = w;
