@@ -37,6 +37,9 @@ pub struct ExperimentPreset {
     /// CNN's weights start the init chain, so it pays to train it longest.
     #[serde(default)]
     pub cnn_iterations: Option<usize>,
+    /// Training iterations of E3's MF-CNN and LSTM-CNN, when they differ from `iterations`.
+    #[serde(default)]
+    pub tracking_iterations: Option<usize>,
     /// The paper's init chain: E1's MF-CNN and LSTM-CNN and E2's LSTM-CNN start from E1's
     /// trained CNN (every tensor whose name and shape fit: the trunk, the second 1x1 layer and
     /// the deconvolution; the MF-CNN also the first 1x1 layer, as its last frame's slice), as
@@ -62,16 +65,18 @@ pub struct ExperimentPreset {
     pub lstm_batch: usize,
     /// Learning rate (the peak, with a schedule).
     pub lr: f64,
-    /// Learning rate of the networks that start from another's trained weights (with the
-    /// init chain: E1's MF-CNN and LSTM-CNN, E2's LSTM-CNN; always E4), when it differs
-    /// from `lr`: fine-tuning at a CNN's rate undoes what the trunk learnt.
+    /// Learning rate of the networks that start from another's trained weights and fine-tune
+    /// all of them (with the init chains: E1's MF-CNN and LSTM-CNN, E2's LSTM-CNN, E3's
+    /// MF-CNN and LSTM-CNN, unless `init_trunk_lr`; always E4), when it differs from `lr`:
+    /// fine-tuning at a CNN's rate undoes what the trunk learnt.
     #[serde(default)]
     pub init_lr: Option<f64>,
-    /// The trunk's learning rate, as a fraction of the network's own, for the networks that
-    /// start from another's trained weights (the same networks as `init_lr`); `None`: 1, one
-    /// rate for every layer (the paper's). At 0 their trunk is frozen: only the layers they
-    /// add to it (the MF-CNN's fusion, the LSTM) and the head learn, as in fine-tuning a
-    /// pre-trained backbone, and the trunk's backward pass is not computed.
+    /// The trunk's learning rate, as a fraction of `lr`, for the networks that start from
+    /// another's trained weights for the same task (E1's MF-CNN and LSTM-CNN and E2's
+    /// LSTM-CNN from E1's CNN, E3's from E3's CNN; not E4, which learns a new task and
+    /// fine-tunes at `init_lr`); `None`: they fine-tune everything at `init_lr`. At 0 their
+    /// trunk is frozen: only the layers they add to it (the MF-CNN's fusion, the LSTM) and
+    /// the head learn, at `lr`, and the trunk's backward pass is not computed.
     #[serde(default)]
     pub init_trunk_lr: Option<f64>,
     /// The learning rate over each run (constant: the paper's).
@@ -105,6 +110,7 @@ impl ExperimentPreset {
                 lstm_batch: 5,
                 lr: 1e-4,
                 cnn_iterations: None,
+                tracking_iterations: None,
                 init_chain: true,
                 tracking_chain: false,
                 init_lr: None,
@@ -123,10 +129,11 @@ impl ExperimentPreset {
                 lstm_batch: 1,
                 lr: 1e-3,
                 cnn_iterations: Some(480),
+                tracking_iterations: None,
                 init_chain: true,
-                tracking_chain: true,
+                tracking_chain: false,
                 init_lr: None,
-                init_trunk_lr: Some(0.0),
+                init_trunk_lr: None,
                 lr_schedule: LrSchedule::Constant,
                 augment: Augment::default(),
             }),
@@ -141,12 +148,16 @@ impl ExperimentPreset {
             //   LSTM-CNN and E2's LSTM-CNN from E1's CNN, which doubled to quadrupled them at
             //   quick), extended to tracking (E3's MF-CNN and LSTM-CNN from E3's CNN: E3
             //   LSTM-CNN 0.867 at random, 0.911 from the CNN);
-            // - the networks that start from another's weights keep that trunk frozen and
-            //   train what they add at lr 1e-3 (E1 LSTM-CNN: 0.559 fine-tuning everything at
-            //   3e-4, 0.570 with the trunk at 0.1 of it, 0.605 frozen, 0.627 frozen at 1e-3);
+            // - the networks that start from another's weights for the same task keep that
+            //   trunk frozen and train what they add at lr 1e-3 (E1 LSTM-CNN: 0.559
+            //   fine-tuning everything at 3e-4, 0.570 with the trunk at 0.1 of it, 0.605
+            //   frozen, 0.627 frozen at 1e-3); E4, a new task, fine-tunes all at 3e-4 (0.115
+            //   at 1e-3; frozen, 0.230);
             //   the MF-CNN starts as its CNN on the last frame (0.647 -> 0.728);
             // - 600 iterations for the networks that are not CNNs: with the trunk frozen they
-            //   under-fit at 300 and cost less (E1 LSTM-CNN 0.627 -> 0.697);
+            //   under-fit at 300 and cost less (E1 LSTM-CNN 0.627 -> 0.697); but 300 for E3's,
+            //   whose LSTM-CNN's loss rises again past 300, training subset too (0.911 at 300,
+            //   0.836 at 600);
             // - the MF-CNN window (8) and the LSTM unroll (12) move toward the paper's 32 as
             //   far as the budget allows.
             "standard" => Ok(ExperimentPreset {
@@ -154,6 +165,7 @@ impl ExperimentPreset {
                 dataset: DatasetConfig::preset("standard").map_err(|_| bad())?,
                 iterations: 600,
                 cnn_iterations: Some(1500),
+                tracking_iterations: Some(300),
                 init_chain: true,
                 tracking_chain: true,
                 cnn_batch: 4,
@@ -162,7 +174,7 @@ impl ExperimentPreset {
                 eval_every: Some(100),
                 lstm_batch: 1,
                 lr: 1e-3,
-                init_lr: None,
+                init_lr: Some(3e-4),
                 init_trunk_lr: Some(0.0),
                 lr_schedule: LrSchedule::Cosine,
                 augment: Augment {
@@ -201,7 +213,7 @@ impl ExperimentPreset {
         out: &Path,
     ) -> TrainConfig {
         let mut c = TrainConfig::paper(kind, task, dataset.to_path_buf(), e);
-        c.iterations = self.iterations_of(kind);
+        c.iterations = self.iterations_of(e, kind);
         c.lr = self.lr;
         c.lr_schedule = self.lr_schedule;
         c.augment = self.augment;
@@ -234,21 +246,28 @@ impl ExperimentPreset {
             }
             _ => None,
         };
+        // A network that starts from one trained for the same task keeps (a fraction of) its
+        // trunk's rate with `init_trunk_lr`, its new layers at `lr`; one that learns a new
+        // task from it (E4: all liquid from a detector), or any without `init_trunk_lr`,
+        // fine-tunes everything at `init_lr`.
         if c.init.is_some() {
-            if let Some(lr) = self.init_lr {
-                c.lr = lr;
-            }
-            if let Some(f) = self.init_trunk_lr {
-                c.trunk_lr = f;
+            match self.init_trunk_lr {
+                Some(f) if e != Experiment::E4 => c.trunk_lr = f,
+                _ => {
+                    if let Some(lr) = self.init_lr {
+                        c.lr = lr;
+                    }
+                }
             }
         }
         c
     }
 
-    /// Training iterations of a network of `kind`.
-    pub fn iterations_of(&self, kind: ModelKind) -> usize {
-        match (kind, self.cnn_iterations) {
-            (ModelKind::Cnn, Some(n)) => n,
+    /// Training iterations of a network of `kind` in experiment `e`.
+    pub fn iterations_of(&self, e: Experiment, kind: ModelKind) -> usize {
+        match (kind, self.cnn_iterations, self.tracking_iterations) {
+            (ModelKind::Cnn, Some(n), _) => n,
+            (_, _, Some(n)) if e == Experiment::E3 => n,
             _ => self.iterations,
         }
     }
@@ -367,7 +386,7 @@ impl Results {
                     .collect(),
                 test_sequences: r.sequences,
                 test_frames: r.summary.frames,
-                iterations: preset.iterations_of(r.model),
+                iterations: preset.iterations_of(r.experiment, r.model),
             })
             .collect();
         Results {
@@ -635,8 +654,11 @@ fn report(
         d.width,
         d.height,
         d.spp,
-        preset.iterations_of(ModelKind::Cnn),
-        preset.iterations,
+        preset.iterations_of(Experiment::E1, ModelKind::Cnn),
+        match preset.tracking_iterations {
+            Some(n) if n != preset.iterations => format!("{} ({n} in E3)", preset.iterations),
+            _ => preset.iterations.to_string(),
+        },
         preset.cnn_batch,
         preset.window,
         preset.unroll[0],
@@ -645,10 +667,11 @@ fn report(
         preset.lr,
         match (preset.init_lr, preset.init_trunk_lr) {
             (Some(lr), None) => format!(" ({lr} for the networks started from another's weights)"),
-            (Some(lr), Some(f)) if f == 0.0 => format!(" ({lr}, their trunk frozen, for the networks started from another's weights)"),
-            (None, Some(f)) if f == 0.0 => " (the networks started from another's weights with their trunk frozen)".to_string(),
-            (Some(lr), Some(f)) => format!(" ({lr}, the trunk at {f} of it, for the networks started from another's weights)"),
-            (None, Some(f)) => format!(" (the trunk at {f} of it for the networks started from another's weights)"),
+            (lr, Some(f)) => format!(
+                " (the networks started from one trained for the same task with {}; E4 fine-tunes all{})",
+                if f == 0.0 { "their trunk frozen".to_string() } else { format!("their trunk at {f} of it") },
+                lr.map_or(String::new(), |lr| format!(" at {lr}"))
+            ),
             (None, None) => String::new(),
         },
         match preset.lr_schedule {

@@ -81,6 +81,7 @@ pub fn experiment() -> ExperimentPreset {
         dataset: d,
         iterations: 3,
         cnn_iterations: Some(4),
+        tracking_iterations: None,
         init_chain: true,
         tracking_chain: true,
         cnn_batch: 2,

@@ -64,7 +64,7 @@ pub fn run_cmd(a: Args, quiet: bool) -> Result<()> {
                     .iter()
                     .filter(|s| s.splits.get(*e) == Some(liquids_data::Part::Test))
                     .count();
-                println!("  {e}: train {m} for {t} on {train} sequences ({} iterations), evaluate on {test}", preset.iterations_of(m));
+                println!("  {e}: train {m} for {t} on {train} sequences ({} iterations), evaluate on {test}", preset.iterations_of(*e, m));
             }
         }
         return Ok(());
