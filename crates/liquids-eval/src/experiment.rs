@@ -65,18 +65,17 @@ pub struct ExperimentPreset {
     pub lstm_batch: usize,
     /// Learning rate (the peak, with a schedule).
     pub lr: f64,
-    /// Learning rate of the networks that start from another's trained weights and fine-tune
-    /// all of them (with the init chains: E1's MF-CNN and LSTM-CNN, E2's LSTM-CNN, E3's
-    /// MF-CNN and LSTM-CNN, unless `init_trunk_lr`; always E4), when it differs from `lr`:
-    /// fine-tuning at a CNN's rate undoes what the trunk learnt.
+    /// Learning rate of the networks that start from another's trained weights (with the
+    /// init chains: E1's MF-CNN and LSTM-CNN, E2's LSTM-CNN, E3's MF-CNN and LSTM-CNN;
+    /// always E4), when it differs from `lr`: fine-tuning everything at a CNN's rate undoes
+    /// what the trunk learnt.
     #[serde(default)]
     pub init_lr: Option<f64>,
-    /// The trunk's learning rate, as a fraction of `lr`, for the networks that start from
-    /// another's trained weights for the same task (E1's MF-CNN and LSTM-CNN and E2's
-    /// LSTM-CNN from E1's CNN, E3's from E3's CNN; not E4, which learns a new task and
-    /// fine-tunes at `init_lr`); `None`: they fine-tune everything at `init_lr`. At 0 their
-    /// trunk is frozen: only the layers they add to it (the MF-CNN's fusion, the LSTM) and
-    /// the head learn, at `lr`, and the trunk's backward pass is not computed.
+    /// The trunk's learning rate, as a fraction of the network's own, for the networks that
+    /// start from another's trained weights (the same networks as `init_lr`); `None`: 1, one
+    /// rate for every layer (the paper's). At 0 their trunk is frozen: only the layers they
+    /// add to it (the MF-CNN's fusion, the LSTM) and the head learn, as in fine-tuning a
+    /// pre-trained backbone, and the trunk's backward pass is not computed.
     #[serde(default)]
     pub init_trunk_lr: Option<f64>,
     /// The learning rate over each run (constant: the paper's).
@@ -151,8 +150,9 @@ impl ExperimentPreset {
             // - the networks that start from another's weights for the same task keep that
             //   trunk frozen and train what they add at lr 1e-3 (E1 LSTM-CNN: 0.559
             //   fine-tuning everything at 3e-4, 0.570 with the trunk at 0.1 of it, 0.605
-            //   frozen, 0.627 frozen at 1e-3); E4, a new task, fine-tunes all at 3e-4 (0.115
-            //   at 1e-3; frozen, 0.230);
+            //   frozen, 0.627 frozen at 1e-3). E4 too, though it learns a new task: frozen it
+            //   gives 0.230, and fine-tuned whole at 3e-4 from this E1 LSTM-CNN it diverged
+            //   (0.119, its losses rising from iteration 100);
             //   the MF-CNN starts as its CNN on the last frame (0.647 -> 0.728);
             // - 600 iterations for the networks that are not CNNs: with the trunk frozen they
             //   under-fit at 300 and cost less (E1 LSTM-CNN 0.627 -> 0.697); but 300 for E3's,
@@ -174,7 +174,7 @@ impl ExperimentPreset {
                 eval_every: Some(100),
                 lstm_batch: 1,
                 lr: 1e-3,
-                init_lr: Some(3e-4),
+                init_lr: None,
                 init_trunk_lr: Some(0.0),
                 lr_schedule: LrSchedule::Cosine,
                 augment: Augment {
@@ -246,18 +246,14 @@ impl ExperimentPreset {
             }
             _ => None,
         };
-        // A network that starts from one trained for the same task keeps (a fraction of) its
-        // trunk's rate with `init_trunk_lr`, its new layers at `lr`; one that learns a new
-        // task from it (E4: all liquid from a detector), or any without `init_trunk_lr`,
-        // fine-tunes everything at `init_lr`.
+        // The networks that start from another's weights: at `init_lr`, their trunk at
+        // `init_trunk_lr` of it.
         if c.init.is_some() {
-            match self.init_trunk_lr {
-                Some(f) if e != Experiment::E4 => c.trunk_lr = f,
-                _ => {
-                    if let Some(lr) = self.init_lr {
-                        c.lr = lr;
-                    }
-                }
+            if let Some(lr) = self.init_lr {
+                c.lr = lr;
+            }
+            if let Some(f) = self.init_trunk_lr {
+                c.trunk_lr = f;
             }
         }
         c
@@ -668,9 +664,9 @@ fn report(
         match (preset.init_lr, preset.init_trunk_lr) {
             (Some(lr), None) => format!(" ({lr} for the networks started from another's weights)"),
             (lr, Some(f)) => format!(
-                " (the networks started from one trained for the same task with {}; E4 fine-tunes all{})",
+                " (the networks started from another's weights{} with {})",
+                lr.map_or(String::new(), |lr| format!(" at {lr}")),
                 if f == 0.0 { "their trunk frozen".to_string() } else { format!("their trunk at {f} of it") },
-                lr.map_or(String::new(), |lr| format!(" at {lr}"))
             ),
             (None, None) => String::new(),
         },

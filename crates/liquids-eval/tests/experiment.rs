@@ -50,15 +50,15 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
     assert_eq!(init("e3-lstm"), (Some("e3-cnn".into()), 3.into()));
     assert_eq!(init("e3-mfcnn"), (Some("e3-cnn".into()), 3.into()));
     assert_eq!(init("e3-cnn"), (None, 4.into()));
-    // The networks that start from one trained for the same task keep its trunk at
-    // `init_trunk_lr` of `lr` (frozen in `tiny`); E4, a new task, fine-tunes everything at
-    // `init_lr`; every run records the preset's schedule and augmentation.
+    // The networks that start from another's weights fine-tune at `init_lr`, their trunk at
+    // `init_trunk_lr` of it (frozen in `tiny`); every run records the preset's schedule and
+    // augmentation.
     let (fine, trunk) = (preset.init_lr.unwrap(), preset.init_trunk_lr.unwrap());
     for (name, lr, trunk_lr) in [
         ("e1-cnn", preset.lr, 1.0),
-        ("e1-lstm", preset.lr, trunk),
-        ("e4-lstm", fine, 1.0),
-        ("e3-mfcnn", preset.lr, trunk),
+        ("e1-lstm", fine, trunk),
+        ("e4-lstm", fine, trunk),
+        ("e3-mfcnn", fine, trunk),
         ("e3-cnn", preset.lr, 1.0),
     ] {
         let c: liquids_nets::training::TrainConfig = serde_json::from_str(
