@@ -329,6 +329,11 @@ fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
     crate::write_atomic(path, text.as_bytes())
 }
 
+/// The resolved configuration of the run in `run` (its `config.json`).
+pub fn read_config(run: &Path) -> Result<TrainConfig> {
+    read_json(&run.join("config.json"))
+}
+
 fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
     let text = std::fs::read_to_string(path).map_err(io_err(path))?;
     serde_json::from_str(&text).map_err(|e| Error::Format {
@@ -533,9 +538,12 @@ fn step(
     }
 }
 
-/// The network with its trunk's parameters off the autodiff graph (`trunk_lr` 0): no
-/// gradient, and no backward pass through the trunk.
-fn freeze_trunk(net: Net) -> Net {
+/// `net`, its trunk's parameters off the autodiff graph when `trunk_lr` is 0: no gradient,
+/// and no backward pass through the trunk.
+fn freeze_if(net: Net, trunk_lr: f64) -> Net {
+    if trunk_lr != 0.0 {
+        return net;
+    }
     match net {
         Net::Cnn(mut m) => {
             m.trunk = m.trunk.no_grad();
@@ -549,15 +557,6 @@ fn freeze_trunk(net: Net) -> Net {
             m.trunk = m.trunk.no_grad();
             Net::Lstm(m)
         }
-    }
-}
-
-/// `net`, its trunk frozen when `trunk_lr` is 0.
-fn freeze_if(net: Net, trunk_lr: f64) -> Net {
-    if trunk_lr == 0.0 {
-        freeze_trunk(net)
-    } else {
-        net
     }
 }
 
@@ -769,7 +768,7 @@ pub fn train_observed(
     let device = device.clone().autodiff();
     let cfg_path = run.join("config.json");
     let cfg: TrainConfig = if resume {
-        let mut c: TrainConfig = read_json(&cfg_path)?;
+        let mut c = read_config(run)?;
         if let Some(n) = iterations {
             c.iterations = n;
             write_json(&cfg_path, &c)?;

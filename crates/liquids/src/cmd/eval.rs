@@ -214,11 +214,8 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
 
 /// The task a training run was trained for (its `config.json`).
 fn run_task(run: &std::path::Path) -> Result<Target> {
-    let path = run.join("config.json");
-    let cfg: liquids_nets::training::TrainConfig = serde_json::from_str(
-        &std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?,
-    )
-    .with_context(|| format!("{}", path.display()))?;
+    let cfg = liquids_nets::training::read_config(run)
+        .with_context(|| format!("reading the run {}", run.display()))?;
     Ok(cfg.task)
 }
 

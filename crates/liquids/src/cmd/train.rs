@@ -184,11 +184,8 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         .context("--eval-every")
     };
     let (run, state) = if let Some(run) = &a.resume {
-        let cfg: TrainConfig = serde_json::from_str(
-            &std::fs::read_to_string(run.join("config.json"))
-                .with_context(|| format!("reading {}/config.json", run.display()))?,
-        )
-        .with_context(|| format!("{}/config.json", run.display()))?;
+        let cfg = liquids_nets::training::read_config(run)
+            .with_context(|| format!("reading the run {}", run.display()))?;
         pb.set_length(a.iterations.unwrap_or(cfg.iterations) as u64);
         let held = subset(&cfg)?;
         let mut score = held.as_ref().map(HeldOutSubset::hook);
