@@ -15,7 +15,8 @@
 //! (summed rather than integrated, since with a support of two spacings only four shells of
 //! neighbours take part). So `beta = W_a / (rho_0^2 s^4 S_A)`.
 //!
-//! Akinci's cohesion term was tried beside it and left out ([`crate::surface_energy`] says why).
+//! Akinci's cohesion term was tried beside it and left out (ARCHITECTURE.md, "Surface tension",
+//! says why).
 
 /// Akinci's adhesion spline `A(r)` (1/m^3) of support `h` (m):
 /// `0.007 / h^3.25 (-4 r^2 / h + 6 r - 2 h)^(1/4)` for `h/2 < r <= h`, else 0.

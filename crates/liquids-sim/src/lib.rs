@@ -2,7 +2,7 @@
 //! move, writing particle frames to disk.
 //!
 //! - [`pbf`]: the solver ([`Fluid`], [`SolverConfig`]);
-//! - [`surface_energy`]: its surface tension (the gradient of the colour field's area);
+//! - [`csf`]: its surface tension (a continuum surface force, curvature from a smoothed grid);
 //! - [`akinci`]: its adhesion to solids (Akinci et al. 2013);
 //! - [`collider`]: solids and continuous collision;
 //! - [`config`]: what determines a simulation ([`SimConfig`], [`Preset`]) and its figures;
@@ -22,6 +22,7 @@ pub mod akinci;
 pub mod collider;
 pub mod config;
 pub mod controlled;
+pub mod csf;
 pub mod dam_break;
 pub mod droplet;
 pub mod files;
@@ -31,7 +32,6 @@ pub mod neighbors;
 pub mod pbf;
 pub mod pour;
 pub mod sim_dir;
-pub mod surface_energy;
 pub mod volumes;
 
 pub use collider::{Collider, Motion};

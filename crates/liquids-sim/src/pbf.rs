@@ -3,8 +3,8 @@
 //! Each substep: predict positions under gravity; find neighbours; iterate Jacobi projections of
 //! the unilateral density constraints `C_i = max(rho_i / rho_0 - 1, 0)` until the mean
 //! compression falls below a tolerance; derive velocities from the positions; smooth them with
-//! XSPH viscosity and, when switched on, surface tension ([`crate::surface_energy`]) and adhesion
-//! ([`crate::akinci`]).
+//! XSPH viscosity; add surface tension ([`crate::csf`], refreshed once per capillary time) and,
+//! when switched on, adhesion ([`crate::akinci`]).
 //! Walls enter the density sum through [`WallFraction`] (the share of each
 //! particle's kernel that lies inside the wall), so the constraint itself pushes liquid off the
 //! walls, and every position update goes through continuous collision against each collider
@@ -20,9 +20,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::akinci::Adhesion;
 use crate::collider::{resolve, Collider, Placed};
+use crate::csf::Csf;
 use crate::kernel::{CubicSpline, WallFraction};
 use crate::neighbors::{split_mut, Neighbors};
-use crate::surface_energy::SurfaceEnergy;
 use crate::{Error, Result};
 
 /// At most this many colliders take part in one simulation.
@@ -72,18 +72,17 @@ pub struct SolverConfig {
     /// Rest density of the liquid (kg/m^3); water's 1000. Enters only the surface forces.
     #[serde(default = "water_density")]
     pub density: f32,
-    /// Surface tension `sigma` (N/m): the surface-energy force of [`crate::surface_energy`].
-    /// Off (0) by default: at water's 0.0728 ([`WATER_SURFACE_TENSION`]) it does not yet pass
-    /// `liquids validate droplet` at the presets' substep (ARCHITECTURE.md, "Surface
-    /// tension"), so no dataset uses it. A `sim.json` written before the field existed reads
-    /// as 0, which is what those simulations had.
+    /// Surface tension `sigma` (N/m): the continuum surface force of [`crate::csf`]. Water's
+    /// 0.0728 ([`WATER_SURFACE_TENSION`]) by default; 0 switches it off. A `sim.json` written
+    /// before the field existed reads as 0, which is what those simulations had.
     #[serde(default)]
     pub surface_tension: f32,
     /// Work of adhesion between the liquid and every solid (N/m), `sigma (1 + cos theta)` for
     /// contact angle `theta` (Young-Dupre; [`crate::akinci::work_of_adhesion`]): water on
-    /// glazed ceramic at [`GLAZE_CONTACT_ANGLE_DEG`] is 0.136. Off (0) by default, with the
-    /// surface tension it belongs with; a `sim.json` written before the field existed reads
-    /// as 0.
+    /// glazed ceramic at [`GLAZE_CONTACT_ANGLE_DEG`] is 0.136. Off (0) by default: at 0.136 the
+    /// issue-14 pour ran down the cup's outside (7.1 % of the liquid on the table, against
+    /// 0.8 % without; ARCHITECTURE.md, "Surface tension"). A `sim.json` written before the
+    /// field existed reads as 0.
     #[serde(default)]
     pub adhesion: f32,
 }
@@ -117,7 +116,7 @@ impl Default for SolverConfig {
             gravity: 9.81,
             max_speed: 20.0,
             density: water_density(),
-            surface_tension: 0.0,
+            surface_tension: WATER_SURFACE_TENSION,
             adhesion: 0.0,
         }
     }
@@ -209,7 +208,11 @@ pub struct Fluid {
     volume: f32,
     epsilon: f32,
     /// Surface tension; `None` when it is 0.
-    tension: Option<SurfaceEnergy>,
+    tension: Option<Csf>,
+    /// The surface-tension accelerations (m/s^2) last computed, per particle.
+    tension_acc: Vec<Vec3>,
+    /// Time (s) since they were computed.
+    tension_age: f64,
     /// Adhesion to the solids; `None` when it is 0.
     adhesion: Option<Adhesion>,
 }
@@ -217,8 +220,6 @@ pub struct Fluid {
 struct Density {
     lambda: f32,
     compression: f32,
-    /// `V sum_j grad W_ij` over the liquid neighbours alone (minus the colour gradient).
-    fluid_gradient: Vec3,
     wall_gradient: Vec3,
     /// Lower bounds of the distance to each solid.
     dist: [f32; MAX_COLLIDERS],
@@ -251,15 +252,8 @@ impl Fluid {
         // Typical denominator of lambda: sum of squared gradients at rest, twice.
         let epsilon = cfg.relaxation * 2.0 * (volume as f64 * volume as f64 * grad_sq) as f32;
         let n = positions.len();
-        let tension = (cfg.surface_tension > 0.0).then(|| {
-            SurfaceEnergy::new(
-                cfg.surface_tension as f64,
-                cfg.density as f64,
-                s,
-                &kernel,
-                volume,
-            )
-        });
+        let tension = (cfg.surface_tension > 0.0)
+            .then(|| Csf::new(cfg.surface_tension as f64, cfg.density as f64, s));
         let adhesion = (cfg.adhesion > 0.0)
             .then(|| Adhesion::new(cfg.adhesion as f64, cfg.density as f64, s, h));
         Ok(Fluid {
@@ -271,6 +265,8 @@ impl Fluid {
             volume,
             epsilon,
             tension,
+            tension_acc: Vec::new(),
+            tension_age: 0.0,
             adhesion,
         })
     }
@@ -301,15 +297,18 @@ impl Fluid {
         let vmax = vmax + self.cfg.gravity * self.cfg.max_substep;
         let mut dt = (self.cfg.cfl * self.cfg.spacing / vmax.max(1e-6)).min(self.cfg.max_substep);
         if self.cfg.surface_tension > 0.0 {
-            // Brackbill et al. 1992's capillary limit: capillary waves of the spacing's
-            // wavelength resolved, dt < sqrt(rho s^3 / (2 pi sigma)).
-            let s = self.cfg.spacing;
-            let capillary = (self.cfg.density * s * s * s
-                / (2.0 * std::f32::consts::PI * self.cfg.surface_tension))
-                .sqrt();
-            dt = dt.min(capillary);
+            dt = dt.min(self.capillary_time());
         }
         dt
+    }
+
+    /// Brackbill et al. 1992's capillary time step (s), `sqrt(rho s^3 / (2 pi sigma))`: the
+    /// period of a capillary wave of the spacing's wavelength; infinite without surface
+    /// tension.
+    fn capillary_time(&self) -> f32 {
+        let s = self.cfg.spacing;
+        (self.cfg.density * s * s * s / (2.0 * std::f32::consts::PI * self.cfg.surface_tension))
+            .sqrt()
     }
 
     /// Advances from `t0` to `t1` (s) in substeps of equal length.
@@ -430,14 +429,12 @@ impl Fluid {
                         rho += phi;
                         wall_gradient += n * dphi;
                     }
-                    let fluid_gradient = Vec3::from(grad);
                     grad += Vec3A::from(wall_gradient);
                     sq += grad.length_squared();
                     let compression = (rho - 1.0).max(0.0);
                     Density {
                         lambda: -compression / (sq + eps),
                         compression,
-                        fluid_gradient,
                         wall_gradient,
                         dist,
                     }
@@ -485,7 +482,25 @@ impl Fluid {
             .collect();
         // The iterations stop right after evaluating the density at `xp`, so `dens` holds the
         // final positions' gradients and distance bounds.
-        let (tension, adhesion) = (self.tension.as_ref(), self.adhesion.as_ref());
+        // Surface tension, refreshed once per capillary time (the period of the shortest
+        // capillary wave the particles resolve; `stable_dt` keeps the substep below it): every
+        // third substep at 2.4 mm and 1/480 s. Between refreshes each particle keeps its own
+        // acceleration. Measured on the drop of `liquids validate droplet`: refreshing every
+        // substep gives a period 0.3 % (default) and 0.2 % (quick) of Rayleigh's shorter; at
+        // twice the capillary time it is as accurate, at three times the quick drop's swing
+        // grows (energy is injected) and at four the default drop sheds particles.
+        if let Some(csf) = &self.tension {
+            if self.tension_acc.len() != xp.len()
+                || self.tension_age + 0.5 * dt64 >= self.capillary_time() as f64
+            {
+                self.tension_acc = csf.accelerations(&xp);
+                self.tension_age = 0.0;
+            }
+            self.tension_age += dt64;
+        }
+        let cfg = &self.cfg;
+        let tension = self.tension.as_ref().map(|_| &self.tension_acc);
+        let adhesion = self.adhesion.as_ref();
         let xsph = cfg.xsph;
         let v_smooth: Vec<Vec3> = (0..xp.len())
             .into_par_iter()
@@ -496,9 +511,7 @@ impl Fluid {
                     let d = (xp[i] - xp[j as usize]).length();
                     acc += (v_new[j as usize] - v_new[i]) * (vol * kernel.value(d));
                 }
-                // Surface energy: the pull toward denser liquid, from the colour gradient.
-                let mut force =
-                    tension.map_or(Vec3::ZERO, |se| se.acceleration(dens[i].fluid_gradient));
+                let mut force = tension.map_or(Vec3::ZERO, |a| a[i]);
                 if let Some(sf) = adhesion {
                     let p = xp[i];
                     let (d0, n0) = &start_dist[i];

@@ -314,7 +314,15 @@ fn a_solver_config_without_the_surface_fields_reads_as_without_surface_forces() 
     assert_eq!(old.surface_tension, 0.0);
     assert_eq!(old.adhesion, 0.0);
     assert_eq!(old.density, 1000.0);
-    assert_eq!(old, SolverConfig::default());
+    // Only the surface tension differs from today's default, which is water's.
+    assert_eq!(SolverConfig::default().surface_tension, 0.0728);
+    assert_eq!(
+        old,
+        SolverConfig {
+            surface_tension: 0.0,
+            ..SolverConfig::default()
+        }
+    );
     // Bad coefficients are refused by name.
     for (sigma, adhesion, name) in [
         (-0.1f32, 0.0f32, "surface_tension"),
@@ -382,6 +390,20 @@ fn a_droplet_run_measures_its_axes_against_rayleigh() {
     let csv = std::fs::read_to_string(dir.path().join("axes.csv")).unwrap();
     assert_eq!(csv.lines().count(), 26);
     assert!(csv.starts_with("t_s,x_m,y_m,z_m,deformation_m\n"));
+    // At the quick preset's 4 mm (a drop of 5 spacings) the period is Rayleigh's within 20 %
+    // (13.7 % measured; 3.0 % at the default preset), and no particle leaves the drop.
+    let quick = DropletConfig {
+        solver: liquids_sim::Preset::Quick.solver(),
+        ..DropletConfig::default()
+    };
+    let q = droplet::run(&quick, &mut |_, _| {}).unwrap();
+    let e = q.relative_error.expect("the quick drop oscillates");
+    assert!(e.abs() < 0.2, "period off by {e}");
+    assert_eq!(q.particles_escaped, 0);
+    // Without surface tension there is nothing to measure.
+    let mut off = quick.clone();
+    off.solver.surface_tension = 0.0;
+    assert!(droplet::run(&off, &mut |_, _| {}).is_err());
     // A radius under 4 spacings is refused.
     let small = DropletConfig {
         radius_m: 0.02,

@@ -109,6 +109,39 @@ fn bad_fill_duration_and_output_give_one_clear_error() {
     );
 }
 
+/// Water's surface tension by default, recorded in `sim.json`; `--surface-tension 0` switches
+/// it off and changes the pour; a negative or non-finite coefficient is refused by name.
+#[test]
+fn surface_tension_is_waters_unless_set_and_bad_values_are_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let solver = |d: &Path| -> serde_json::Value {
+        let j: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.join("sim.json")).unwrap()).unwrap();
+        j["config"]["solver"].clone()
+    };
+    let on = dir.path().join("on");
+    let o = coarse(&on, &[], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!((solver(&on)["surface_tension"].as_f64().unwrap() - 0.0728).abs() < 1e-6);
+    assert_eq!(solver(&on)["adhesion"].as_f64(), Some(0.0));
+    let off = dir.path().join("off");
+    let o = coarse(&off, &["--surface-tension", "0"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(solver(&off)["surface_tension"].as_f64(), Some(0.0));
+    let read = |d: &Path| std::fs::read(d.join("particles.lqp")).unwrap();
+    assert!(read(&on) != read(&off));
+    for (flag, value, name) in [
+        ("--surface-tension", "-0.1", "surface_tension"),
+        ("--surface-tension", "NaN", "surface_tension"),
+        ("--adhesion", "-1", "adhesion"),
+        ("--adhesion", "inf", "adhesion"),
+    ] {
+        let o = coarse(&dir.path().join("bad"), &[flag, value], None);
+        assert!(!o.status.success());
+        assert!(stderr(&o).contains(name), "{flag} {value}: {}", stderr(&o));
+    }
+}
+
 #[test]
 fn same_bytes_with_one_or_two_threads_and_rerun_skips() {
     let dir = tempfile::tempdir().unwrap();

@@ -57,6 +57,13 @@ pub struct Args {
     /// Particle spacing (m), overriding the preset's.
     #[arg(long)]
     spacing: Option<f32>,
+    /// Surface tension (N/m); water's 0.0728 by default, 0 switches it off.
+    #[arg(long, value_name = "N_PER_M", allow_negative_numbers = true)]
+    surface_tension: Option<f32>,
+    /// Work of adhesion to the containers and table (N/m), sigma (1 + cos theta); 0 (off) by
+    /// default, water on glaze is 0.136 (measured to run down the cup's outside).
+    #[arg(long, value_name = "N_PER_M", allow_negative_numbers = true)]
+    adhesion: Option<f32>,
     /// Simulated duration (s).
     #[arg(long, default_value_t = 15.0, allow_negative_numbers = true)]
     seconds: f64,
@@ -82,6 +89,12 @@ fn config(args: &Args, scene: SceneConfig) -> Result<SimConfig> {
     let mut cfg = SimConfig::new(scene, args.preset);
     if let Some(s) = args.spacing {
         cfg.solver.spacing = s;
+    }
+    if let Some(s) = args.surface_tension {
+        cfg.solver.surface_tension = s;
+    }
+    if let Some(a) = args.adhesion {
+        cfg.solver.adhesion = a;
     }
     cfg.seconds = args.seconds;
     cfg.fps = args.fps;
