@@ -18,7 +18,8 @@
 //! [`SMOOTHING`] spacings, and the level sets' mean curvature
 //! `kappa = -div(grad c / |grad c|)` is taken by central differences. Without the Gaussian the
 //! drop of `liquids validate droplet` shed 151 particles and did not oscillate; with it the
-//! period is within 5 % of Rayleigh's at every preset. Each particle takes the curvature at its
+//! period is 3.0 % off Rayleigh's at the default preset (fine 2.1 %, quick 13.7 %: there the
+//! drop is 5 spacings in radius). Each particle takes the curvature at its
 //! closest point on the `c = 1/2` level set (one Newton step along the normal), not on the
 //! level set through itself: inside a curved surface the level sets are more curved (a
 //! sphere's at depth `d` has `2 / (R - d)`).
