@@ -65,7 +65,7 @@ pub struct Csf {
 
 /// The smoothed colour on the blocks around the particles.
 struct Field {
-    /// Block keys (block coordinates), sorted.
+    /// Block coordinates, sorted by [`pack`].
     keys: Vec<IVec3>,
     /// For each block, its 27 neighbours' indices (`NONE` where absent), `(dz, dy, dx)` order.
     nbr: Vec<[u32; 27]>,
@@ -75,10 +75,8 @@ struct Field {
 
 impl Field {
     fn block_of(&self, n: IVec3) -> Option<usize> {
-        let k = n.div_euclid(IVec3::splat(B));
-        self.keys
-            .binary_search_by(|q| (q.z, q.y, q.x).cmp(&(k.z, k.y, k.x)))
-            .ok()
+        let k = pack(n.div_euclid(IVec3::splat(B)));
+        self.keys.binary_search_by_key(&k, |q| pack(*q)).ok()
     }
 }
 

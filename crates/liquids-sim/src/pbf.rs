@@ -480,13 +480,11 @@ impl Fluid {
             .zip(&self.x)
             .map(|(p, x)| (*p - *x) * inv_dt)
             .collect();
-        // The iterations stop right after evaluating the density at `xp`, so `dens` holds the
-        // final positions' gradients and distance bounds.
         // Surface tension, refreshed once per capillary time (the period of the shortest
         // capillary wave the particles resolve; `stable_dt` keeps the substep below it): every
         // third substep at 2.4 mm and 1/480 s. Between refreshes each particle keeps its own
         // acceleration. Measured on the drop of `liquids validate droplet`: refreshing every
-        // substep gives a period 0.3 % (default) and 0.2 % (quick) of Rayleigh's shorter; at
+        // substep shortens the period by 0.3 % (default) and 0.2 % (quick) of Rayleigh's; at
         // twice the capillary time it is as accurate, at three times the quick drop's swing
         // grows (energy is injected) and at four the default drop sheds particles.
         if let Some(csf) = &self.tension {
@@ -499,6 +497,8 @@ impl Fluid {
             self.tension_age += dt64;
         }
         let cfg = &self.cfg;
+        // The iterations stop right after evaluating the density at `xp`, so `dens` holds the
+        // final positions' gradients and distance bounds.
         let tension = self.tension.as_ref().map(|_| &self.tension_acc);
         let adhesion = self.adhesion.as_ref();
         let xsph = cfg.xsph;
