@@ -86,7 +86,44 @@ impl<'a> Placed<'a> {
         let (d, n) = self.shape.distance(l);
         (d, self.pose.apply_vector(n))
     }
+
+    /// [`distance`](Self::distance) at `p`, given what [`resolve_probed`] learnt there with
+    /// this pose: the shape's own distance and normal are used as they are; a lower bound
+    /// beyond `far` is returned as it is, with a zero normal, as beyond the bounds (the solver
+    /// takes either as a lower bound and evaluates afresh where one comes within `far`).
+    #[inline]
+    pub fn distance_probed(&self, p: Vec3, far: f32, probe: Probe) -> (f32, Vec3) {
+        match probe {
+            Probe::Evaluated(d, n) => {
+                let l = self.pose.inverse_apply(p);
+                let b = self.bounds.distance(l);
+                if b > far {
+                    return (b, Vec3::ZERO);
+                }
+                (d, self.pose.apply_vector(n))
+            }
+            Probe::Clear(lower) if lower > far => (lower, Vec3::ZERO),
+            _ => self.distance(p, far),
+        }
+    }
 }
+
+/// What [`resolve_probed`] learnt of the solid at the step's end point (pose `to`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Probe {
+    /// Nothing.
+    Nothing,
+    /// The shape's signed distance (m) and local unit normal there.
+    Evaluated(f32, Vec3),
+    /// A lower bound of the distance there (m): the clearance known at the start less the
+    /// step.
+    Clear(f32),
+}
+
+/// How much a known clearance must exceed the step before [`resolve_probed`] takes the step
+/// without evaluating the shape (m): it covers the round-off of the bound and of the shape's
+/// distance, so the shortcut is taken only where the evaluated tests pass too.
+const CLEARANCE_SLACK: f32 = 1e-6;
 
 const MAX_MARCH: usize = 64;
 
@@ -137,13 +174,39 @@ pub(crate) fn resolve(
     b: Vec3,
     margin: f32,
 ) -> Vec3 {
+    resolve_probed(shape, bounds, from, to, a, b, margin, f32::NEG_INFINITY).0
+}
+
+/// [`resolve`], given `clear_a`, a lower bound (m) of the solid's distance at `a` (pose
+/// `from`; `-inf` if none is known). Where it shows the ball around `a` holds the whole step,
+/// the step is taken without evaluating the shape. Also returns what it learnt of the solid at
+/// `b` (pose `to`), for [`Placed::distance_probed`].
+///
+/// The shortcut gives what the evaluated tests give: the distance is 1-Lipschitz, so
+/// `d(a) - margin >= |b - a| + slack` makes the two-ball test below pass. It saves a pour
+/// one to two of its three distance evaluations per particle and container each substep
+/// (they were 17 % of a quick-preset pour's time, measured with `perf`).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn resolve_probed(
+    shape: &dyn Sdf,
+    bounds: &Aabb,
+    from: &Pose,
+    to: &Pose,
+    a: Vec3,
+    b: Vec3,
+    margin: f32,
+    clear_a: f32,
+) -> (Vec3, Probe) {
     let la = from.inverse_apply(a);
     let lb = to.inverse_apply(b);
     let grown = bounds.grown(margin);
     // Far from the solid along the whole segment: nothing to do.
     let seg = (lb - la).length();
     if grown.distance(la) > seg && grown.distance(lb) > 0.0 {
-        return b;
+        return (b, Probe::Nothing);
+    }
+    if clear_a - margin >= seg + CLEARANCE_SLACK {
+        return (b, Probe::Clear(clear_a - seg - CLEARANCE_SLACK));
     }
     let tol = 1e-3 * margin;
     // A start inside the margin (the solid moved into it, or round-off): push it out first.
@@ -154,12 +217,13 @@ pub(crate) fn resolve(
         la
     };
     // Two balls, around the ends, that are free of the solid and together cover the segment.
-    let db = shape.distance(lb).0;
+    let (db, nb) = shape.distance(lb);
+    let probe = Probe::Evaluated(db, nb);
     if db >= margin && (lb - la).length() <= (da.max(margin) - margin) + (db - margin) {
-        return b;
+        return (b, probe);
     }
     let Err(hit) = march(shape, la, lb, margin, tol) else {
-        return b;
+        return (b, probe);
     };
     let mut target = lb;
     for _ in 0..3 {
@@ -171,11 +235,11 @@ pub(crate) fn resolve(
     }
     let relaxed = margin * 0.9;
     if march(shape, la, target, relaxed, 0.0).is_ok() {
-        return to.apply(target);
+        return (to.apply(target), probe);
     }
     // Stop at the contact, backed off slightly along the path.
     let contact = la + (lb - la) * (hit - 1e-3).max(0.0);
-    to.apply(contact)
+    (to.apply(contact), probe)
 }
 
 #[cfg(test)]

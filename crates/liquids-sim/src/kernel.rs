@@ -1,5 +1,8 @@
 //! SPH kernel and the boundary's kernel-volume fraction.
 
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::*;
+
 /// The cubic spline kernel (Monaghan 1992) with compact support radius `h` (metres), normalised
 /// so that its integral over space is 1 (units 1/m^3).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -40,6 +43,36 @@ impl CubicSpline {
         let a = (1.0 - q).max(0.0);
         let b = (0.5 - q).max(0.0);
         self.sigma * self.inv_h * (24.0 * b * b - 6.0 * a * a)
+    }
+
+    /// `W(r)` (1/m^3) and `dW/dr` (1/m^4) at four distances `r` (m) at once: lane for lane
+    /// the same IEEE operations, in the same order, as [`value`](Self::value) and
+    /// [`derivative`](Self::derivative), so each lane is bitwise their result. Hand-written
+    /// SSE (the x86-64 baseline, so every x86-64 machine runs it) because the solver's
+    /// neighbour-pair loop, where this is evaluated, took 40 % of a default-preset pour's time
+    /// one pair at a time (measured with `perf`).
+    ///
+    /// # Safety
+    /// The CPU must have SSE2, as every x86-64 CPU does.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "sse2")]
+    #[inline]
+    pub fn value_and_derivative_x4(&self, r: __m128) -> (__m128, __m128) {
+        let zero = _mm_setzero_ps();
+        let q = _mm_mul_ps(r, _mm_set1_ps(self.inv_h));
+        let a = _mm_max_ps(_mm_sub_ps(_mm_set1_ps(1.0), q), zero);
+        let b = _mm_max_ps(_mm_sub_ps(_mm_set1_ps(0.5), q), zero);
+        let cube = |k: f32, x: __m128| _mm_mul_ps(_mm_mul_ps(_mm_mul_ps(_mm_set1_ps(k), x), x), x);
+        let square = |k: f32, x: __m128| _mm_mul_ps(_mm_mul_ps(_mm_set1_ps(k), x), x);
+        let value = _mm_mul_ps(
+            _mm_set1_ps(self.sigma),
+            _mm_sub_ps(cube(2.0, a), cube(8.0, b)),
+        );
+        let derivative = _mm_mul_ps(
+            _mm_set1_ps(self.sigma * self.inv_h),
+            _mm_sub_ps(square(24.0, b), square(6.0, a)),
+        );
+        (value, derivative)
     }
 
     /// `d^2W/dr^2` (1/m^5) at distance `r` (m).
@@ -132,6 +165,27 @@ impl WallFraction {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn four_lane_kernel_is_bitwise_the_scalar_one() {
+        let k = CubicSpline::new(0.0048);
+        // Distances across the support and past it, including both knots exactly.
+        let mut rs: Vec<f32> = (0..4000).map(|i| i as f32 * 0.0048 / 3000.0).collect();
+        rs.extend([0.0, 0.0024, 0.0048, 1e-12, 0.0023999999, 0.0048000001]);
+        for c in rs.chunks_exact(4) {
+            // SAFETY: SSE2 is part of the x86-64 baseline: every x86-64 CPU has it.
+            let (v, d) = unsafe { k.value_and_derivative_x4(_mm_set_ps(c[3], c[2], c[1], c[0])) };
+            let (v, d) = (
+                glam::Vec4::from(v).to_array(),
+                glam::Vec4::from(d).to_array(),
+            );
+            for (l, &r) in c.iter().enumerate() {
+                assert_eq!(v[l].to_bits(), k.value(r).to_bits(), "W({r})");
+                assert_eq!(d[l].to_bits(), k.derivative(r).to_bits(), "W'({r})");
+            }
+        }
+    }
 
     #[test]
     fn second_derivative_matches_finite_difference() {

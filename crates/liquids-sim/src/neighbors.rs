@@ -3,7 +3,9 @@
 //! Particles are sorted by cell key (ties by index, so the order is unique); the cells of one
 //! `(y, z)` row have consecutive keys, so the 27 neighbouring cells are 9 contiguous key ranges,
 //! each found by binary search. Lists are stored flat (CSR). Every list is in a fixed order, so
-//! sums over neighbours are bitwise reproducible whatever the thread count.
+//! sums over neighbours are bitwise reproducible whatever the thread count. On x86-64 the
+//! candidates are tested four at a time (SSE): the search was 15 % of a default-preset pour's
+//! time one candidate at a time (measured with `perf`).
 
 use glam::Vec3;
 use rayon::prelude::*;
@@ -59,6 +61,11 @@ impl Neighbors {
             }
         }
         let sorted_pos: Vec<Vec3> = sorted.iter().map(|s| positions[s.1 as usize]).collect();
+        let (sx, sy, sz): (Vec<f32>, Vec<f32>, Vec<f32>) = (
+            sorted_pos.iter().map(|p| p.x).collect(),
+            sorted_pos.iter().map(|p| p.y).collect(),
+            sorted_pos.iter().map(|p| p.z).collect(),
+        );
         // Per occupied cell: the lists of its particles, found among the 9 contiguous runs of
         // the 27 surrounding cells.
         let per_cell: Vec<(Vec<u32>, Vec<u32>)> = cells
@@ -84,7 +91,21 @@ impl Neighbors {
                     let p = sorted_pos[k];
                     let before = list.len();
                     for &(a, b) in &ranges {
-                        for m in a..b {
+                        let mut m = a;
+                        #[cfg(target_arch = "x86_64")]
+                        while m + 4 <= b {
+                            // SAFETY: SSE2 is part of the x86-64 baseline.
+                            let mut hits = unsafe { within4(&sx, &sy, &sz, m, p, r2) };
+                            while hits != 0 {
+                                let c = m + hits.trailing_zeros() as usize;
+                                if c != k {
+                                    list.push(sorted[c].1);
+                                }
+                                hits &= hits - 1;
+                            }
+                            m += 4;
+                        }
+                        for m in m..b {
                             if m != k && (sorted_pos[m] - p).length_squared() < r2 {
                                 list.push(sorted[m].1);
                             }
@@ -122,6 +143,24 @@ impl Neighbors {
         }
         Neighbors { offsets, indices }
     }
+}
+
+/// Bit `l` set where candidate `m + l` (of four, coordinates in `x`, `y`, `z`) is closer to `p`
+/// than `sqrt(r2)`: the same `(x^2 + y^2) + z^2` as glam's `length_squared`, in SSE lanes, so
+/// the same lists as one candidate at a time.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse2")]
+fn within4(x: &[f32], y: &[f32], z: &[f32], m: usize, p: Vec3, r2: f32) -> u32 {
+    use std::arch::x86_64::*;
+    let load = |v: &[f32]| _mm_set_ps(v[m + 3], v[m + 2], v[m + 1], v[m]);
+    let dx = _mm_sub_ps(load(x), _mm_set1_ps(p.x));
+    let dy = _mm_sub_ps(load(y), _mm_set1_ps(p.y));
+    let dz = _mm_sub_ps(load(z), _mm_set1_ps(p.z));
+    let d2 = _mm_add_ps(
+        _mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)),
+        _mm_mul_ps(dz, dz),
+    );
+    _mm_movemask_ps(_mm_cmplt_ps(d2, _mm_set1_ps(r2))) as u32
 }
 
 /// Splits a flat per-pair array into one disjoint slice per particle (`offsets` as in

@@ -15,11 +15,12 @@
 //! threads.
 
 use glam::{Vec3, Vec3A};
+use liquids_scene::Pose;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::akinci::Adhesion;
-use crate::collider::{resolve, Collider, Placed};
+use crate::collider::{resolve, resolve_probed, Collider, Placed, Probe};
 use crate::csf::Csf;
 use crate::kernel::{CubicSpline, WallFraction};
 use crate::neighbors::{split_mut, Neighbors};
@@ -215,7 +216,21 @@ pub struct Fluid {
     tension_age: f64,
     /// Adhesion to the solids; `None` when it is 0.
     adhesion: Option<Adhesion>,
+    /// What the last substep knew of the distance to the solids at its end.
+    clearance: Option<Clearance>,
 }
+
+/// Lower bounds of each particle's distance to each solid (m), for the positions `x` (m) and
+/// the solids at `poses`: the next substep's collision holds them only where both still match.
+#[derive(Clone, Debug)]
+struct Clearance {
+    x: Vec<Vec3>,
+    poses: Vec<Pose>,
+    lower: Vec<[f32; MAX_COLLIDERS]>,
+}
+
+/// Distance and normal to each solid (m, unit) at the start of a substep's iterations.
+type StartDistance = ([f32; MAX_COLLIDERS], [Vec3; MAX_COLLIDERS]);
 
 struct Density {
     lambda: f32,
@@ -268,6 +283,7 @@ impl Fluid {
             tension_acc: Vec::new(),
             tension_age: 0.0,
             adhesion,
+            clearance: None,
         })
     }
 
@@ -351,40 +367,61 @@ impl Fluid {
         let to: Vec<Placed> = colliders.iter().map(|c| Placed::at(c, t + dt64)).collect();
         let g = Vec3::new(0.0, 0.0, -cfg.gravity);
 
-        // Predict, with continuous collision against the moving solids.
+        // Predict, with continuous collision against the moving solids; then the distance
+        // and normal to each solid at the start of the iterations. Within the substep the wall
+        // term uses their first-order expansion (displacements are a small fraction of a
+        // spacing); the collision test uses the rigorous bound `d0 - |moved|`. The last
+        // substep's bounds, where they hold for these positions and poses, let the collision
+        // skip evaluating the solids, and where they show a solid beyond the kernel's reach
+        // they stand for its distance (with a zero normal, as beyond its bounds); the
+        // distances the collision evaluated at the predicted positions are not evaluated again.
+        let far = h + margin;
         let v_pred: Vec<Vec3> = self.v.par_iter().map(|v| *v + g * dt).collect();
-        let mut xp: Vec<Vec3> = self
+        let clear = self.clearance.as_ref().filter(|c| c.x == self.x);
+        let known: Vec<bool> = from
+            .iter()
+            .enumerate()
+            .map(|(b, f)| clear.is_some_and(|c| c.poses.get(b) == Some(&f.pose)))
+            .collect();
+        let predicted: Vec<(Vec3, StartDistance)> = self
             .x
             .par_iter()
             .with_min_len(CHUNK)
             .zip(&v_pred)
-            .map(|(&x, &v)| {
-                let mut p = x + v * dt;
-                for (f, tt) in from.iter().zip(&to) {
-                    p = resolve(f.shape, &f.bounds, &f.pose, &tt.pose, x, p, margin);
+            .enumerate()
+            .map(|(i, (&x, &v))| {
+                let p0 = x + v * dt;
+                let mut p = p0;
+                let mut probes = [Probe::Nothing; MAX_COLLIDERS];
+                for (b, (f, tt)) in from.iter().zip(&to).enumerate() {
+                    let clear_a = match clear {
+                        Some(c) if known[b] => c.lower[i][b],
+                        _ => f32::NEG_INFINITY,
+                    };
+                    let (q, probe) = resolve_probed(
+                        f.shape, &f.bounds, &f.pose, &tt.pose, x, p, margin, clear_a,
+                    );
+                    if p == p0 {
+                        probes[b] = probe;
+                    }
+                    p = q;
                 }
-                p
-            })
-            .collect();
-
-        let nb = Neighbors::build(&xp, h);
-        let start = xp.clone();
-        let far = h + margin;
-        // Distance and normal to each solid at the start of the iterations. Within the substep
-        // the wall term uses their first-order expansion (displacements are a small fraction of
-        // a spacing); the collision test uses the rigorous bound `d0 - |moved|`.
-        let start_dist: Vec<([f32; MAX_COLLIDERS], [Vec3; MAX_COLLIDERS])> = xp
-            .par_iter()
-            .with_min_len(CHUNK)
-            .map(|&p| {
                 let mut d = [f32::INFINITY; MAX_COLLIDERS];
                 let mut n = [Vec3::ZERO; MAX_COLLIDERS];
                 for (b, c) in to.iter().enumerate() {
-                    (d[b], n[b]) = c.distance(p, far);
+                    (d[b], n[b]) = if p == p0 {
+                        c.distance_probed(p, far, probes[b])
+                    } else {
+                        c.distance(p, far)
+                    };
                 }
-                (d, n)
+                (p, (d, n))
             })
             .collect();
+        let (mut xp, start_dist): (Vec<Vec3>, Vec<StartDistance>) = predicted.into_iter().unzip();
+
+        let nb = Neighbors::build(&xp, h);
+        let start = xp.clone();
         let (kernel, wall, vol, eps) = (&self.kernel, &self.wall, self.volume, self.epsilon);
         let w0 = kernel.value(0.0) * vol;
         let mut iterations = 0u32;
@@ -392,28 +429,21 @@ impl Fluid {
         // Kernel gradients of every neighbour pair, shared by the two passes of an iteration.
         // (SIMD-width vectors for the pair loops.)
         let mut grads = vec![Vec3A::ZERO; nb.indices.len()];
+        // And `V W` of every pair, which the XSPH smoothing reuses from the last iteration.
+        let mut weights = vec![0.0f32; nb.indices.len()];
         let omega = cfg.over_relaxation;
         let mut dens: Vec<Density>;
         loop {
             let xa: Vec<Vec3A> = xp.iter().map(|&p| p.into()).collect();
             dens = split_mut(&mut grads, &nb.offsets)
                 .into_par_iter()
+                .zip(split_mut(&mut weights, &nb.offsets))
                 .with_min_len(CHUNK)
                 .enumerate()
-                .map(|(i, gs)| {
+                .map(|(i, (gs, ws))| {
                     let p = xp[i];
-                    let pa = xa[i];
-                    let mut rho = w0;
-                    let mut grad = Vec3A::ZERO;
-                    let mut sq = 0.0f32;
-                    for (&j, gw) in nb.of(i).iter().zip(gs.iter_mut()) {
-                        let r = pa - xa[j as usize];
-                        let d = r.length();
-                        rho += vol * kernel.value(d);
-                        *gw = r * (vol * kernel.derivative(d) / d.max(1e-9));
-                        grad += *gw;
-                        sq += gw.length_squared();
-                    }
+                    let (mut rho, mut grad, mut sq) =
+                        density_sums(kernel, vol, w0, &xa, i, nb.of(i), gs, ws);
                     let moved = (p - start[i]).length();
                     let mut wall_gradient = Vec3::ZERO;
                     let mut dist = [f32::INFINITY; MAX_COLLIDERS];
@@ -507,9 +537,9 @@ impl Fluid {
             .with_min_len(CHUNK)
             .map(|i| {
                 let mut acc = Vec3::ZERO;
-                for &j in nb.of(i) {
-                    let d = (xp[i] - xp[j as usize]).length();
-                    acc += (v_new[j as usize] - v_new[i]) * (vol * kernel.value(d));
+                let o = nb.offsets[i] as usize;
+                for (k, &j) in nb.of(i).iter().enumerate() {
+                    acc += (v_new[j as usize] - v_new[i]) * weights[o + k];
                 }
                 let mut force = tension.map_or(Vec3::ZERO, |a| a[i]);
                 if let Some(sf) = adhesion {
@@ -535,7 +565,7 @@ impl Fluid {
         // Wall friction and the leak check, at the final positions.
         let contact = cfg.spacing;
         let friction = cfg.wall_friction;
-        let walls: Vec<(Vec3, u64)> = (0..xp.len())
+        let walls: Vec<(Vec3, u64, [f32; MAX_COLLIDERS])> = (0..xp.len())
             .into_par_iter()
             .with_min_len(CHUNK)
             .map(|i| {
@@ -543,6 +573,7 @@ impl Fluid {
                 let mut v = v_smooth[i];
                 let mut inside = 0u64;
                 let moved = (p - start[i]).length();
+                let lower = start_dist[i].0.map(|d| d - moved);
                 for (b, (f, c)) in from.iter().zip(&to).enumerate() {
                     // The rigorous bound (as in the iterations) clears most particles without
                     // evaluating the solid; 1 um covers the bound's own round-off.
@@ -566,12 +597,12 @@ impl Fluid {
                         v = vw + normal + tangential * damp;
                     }
                 }
-                (v, inside)
+                (v, inside, lower)
             })
             .collect();
 
         let mut vmax = 0.0f32;
-        for (v, _) in &walls {
+        for (v, _, _) in &walls {
             let s = v.length();
             if !s.is_finite() {
                 return Err(Error::BlowUp {
@@ -587,8 +618,13 @@ impl Fluid {
                 speed: vmax as f64,
             });
         }
-        self.x = xp;
         self.v = walls.iter().map(|w| w.0).collect();
+        self.clearance = Some(Clearance {
+            x: xp.clone(),
+            poses: to.iter().map(|c| c.pose).collect(),
+            lower: walls.iter().map(|w| w.2).collect(),
+        });
+        self.x = xp;
 
         if let Some(st) = stats {
             st.substeps += 1;
@@ -602,7 +638,7 @@ impl Fluid {
             if st.ever_inside.len() != self.x.len() {
                 st.ever_inside = vec![false; self.x.len()];
             }
-            for (i, (_, bits)) in walls.iter().enumerate() {
+            for (i, (_, bits, _)) in walls.iter().enumerate() {
                 if *bits != 0 {
                     st.ever_inside[i] = true;
                     for (b, w) in st.wall_violations.iter_mut().enumerate() {
@@ -640,6 +676,138 @@ impl Fluid {
     }
 }
 
+/// Particle `i`'s sums over its neighbours `js`: the density `w0 + V sum W`, the constraint
+/// gradient `sum V grad W` and the sum of its terms' squared lengths, with each pair's
+/// `V grad W` (1/m) written to `gs` and its `V W` to `ws`. `xa` holds the positions (m).
+///
+/// Pair by pair in list order, with glam's operations (distances `sqrt((x^2 + y^2) + z^2)`).
+/// On x86-64, [`density_sums_sse`] gives the same bytes four pairs at a time.
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn density_sums_scalar(
+    kernel: &CubicSpline,
+    vol: f32,
+    w0: f32,
+    xa: &[Vec3A],
+    i: usize,
+    js: &[u32],
+    gs: &mut [Vec3A],
+    ws: &mut [f32],
+) -> (f32, Vec3A, f32) {
+    let (mut rho, mut grad, mut sq) = (w0, Vec3A::ZERO, 0.0f32);
+    let pa = xa[i];
+    for ((&j, gw), ww) in js.iter().zip(gs.iter_mut()).zip(ws.iter_mut()) {
+        let r = pa - xa[j as usize];
+        let d = r.length();
+        *ww = vol * kernel.value(d);
+        rho += *ww;
+        *gw = r * (vol * kernel.derivative(d) / d.max(1e-9));
+        grad += *gw;
+        sq += gw.length_squared();
+    }
+    (rho, grad, sq)
+}
+
+/// [`density_sums_scalar`], with the distances, the kernel and the gradients of four pairs at
+/// a time in SSE lanes (the same IEEE operations in the same order, lane by lane); the sums
+/// still run pair by pair in list order, so the bytes are the scalar loop's on any machine and
+/// thread count. Hand-written: this loop was 40 % of a default-preset pour's time one pair at
+/// a time (measured with `perf`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse2")]
+#[allow(clippy::too_many_arguments)]
+fn density_sums_sse(
+    kernel: &CubicSpline,
+    vol: f32,
+    w0: f32,
+    xa: &[Vec3A],
+    i: usize,
+    js: &[u32],
+    gs: &mut [Vec3A],
+    ws: &mut [f32],
+) -> (f32, Vec3A, f32) {
+    use std::arch::x86_64::*;
+    let (mut rho, mut grad, mut sq) = (w0, Vec3A::ZERO, 0.0f32);
+    let pa = xa[i];
+    let vol4 = _mm_set1_ps(vol);
+    let tiny = _mm_set1_ps(1e-9);
+    for ((cj, cg), cw) in js.chunks(4).zip(gs.chunks_mut(4)).zip(ws.chunks_mut(4)) {
+        // Rows p_i - p_j (lanes past the list: zero), transposed to x, y, z columns.
+        let mut rows = [_mm_setzero_ps(); 4];
+        for (row, &j) in rows.iter_mut().zip(cj) {
+            *row = (pa - xa[j as usize]).into();
+        }
+        let [rx, ry, rz, _] = transpose(rows);
+        let d2 = _mm_add_ps(
+            _mm_add_ps(_mm_mul_ps(rx, rx), _mm_mul_ps(ry, ry)),
+            _mm_mul_ps(rz, rz),
+        );
+        let d = _mm_sqrt_ps(d2);
+        let (w, dw) = kernel.value_and_derivative_x4(d);
+        let w = glam::Vec4::from(_mm_mul_ps(vol4, w)).to_array();
+        let s = _mm_div_ps(_mm_mul_ps(vol4, dw), _mm_max_ps(d, tiny));
+        let (gx, gy, gz) = (_mm_mul_ps(rx, s), _mm_mul_ps(ry, s), _mm_mul_ps(rz, s));
+        let g2 = _mm_add_ps(
+            _mm_add_ps(_mm_mul_ps(gx, gx), _mm_mul_ps(gy, gy)),
+            _mm_mul_ps(gz, gz),
+        );
+        let g2l = glam::Vec4::from(g2).to_array();
+        // Back to one row per pair: (gx, gy, gz, |g|^2); Vec3A ignores the fourth lane.
+        let g = transpose([gx, gy, gz, g2]);
+        for (l, (gw, ww)) in cg.iter_mut().zip(cw.iter_mut()).enumerate() {
+            *ww = w[l];
+            rho += w[l];
+            *gw = Vec3A::from(g[l]);
+            grad += *gw;
+            sq += g2l[l];
+        }
+    }
+    (rho, grad, sq)
+}
+
+/// The 4x4 transpose of four SSE rows.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse2")]
+#[inline]
+fn transpose([a, b, c, d]: [std::arch::x86_64::__m128; 4]) -> [std::arch::x86_64::__m128; 4] {
+    use std::arch::x86_64::*;
+    let ab_lo = _mm_unpacklo_ps(a, b);
+    let cd_lo = _mm_unpacklo_ps(c, d);
+    let ab_hi = _mm_unpackhi_ps(a, b);
+    let cd_hi = _mm_unpackhi_ps(c, d);
+    [
+        _mm_movelh_ps(ab_lo, cd_lo),
+        _mm_movehl_ps(cd_lo, ab_lo),
+        _mm_movelh_ps(ab_hi, cd_hi),
+        _mm_movehl_ps(cd_hi, ab_hi),
+    ]
+}
+
+/// The pair sums, four pairs at a time where the machine is x86-64.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn density_sums(
+    kernel: &CubicSpline,
+    vol: f32,
+    w0: f32,
+    xa: &[Vec3A],
+    i: usize,
+    js: &[u32],
+    gs: &mut [Vec3A],
+    ws: &mut [f32],
+) -> (f32, Vec3A, f32) {
+    // SAFETY: SSE2 is part of the x86-64 baseline: every x86-64 CPU has it.
+    #[cfg(target_arch = "x86_64")]
+    unsafe {
+        density_sums_sse(kernel, vol, w0, xa, i, js, gs, ws)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        density_sums_scalar(kernel, vol, w0, xa, i, js, gs, ws)
+    }
+}
+
 /// Distance and normal of solid `c` at `p` (m): to first order from those at the iterations'
 /// start (`d0`, `n0` at `p0`), which hold within a substep since displacements are a small
 /// fraction of a spacing; evaluated afresh within `far` where the start had no normal.
@@ -668,6 +836,51 @@ mod tests {
             }
         }
         v
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn four_pair_density_sums_are_bitwise_the_scalar_ones() {
+        // A jittered lattice, so that distances fall everywhere in the support and lists have
+        // every length modulo 4.
+        let s = 0.0024f32;
+        let kernel = CubicSpline::new(2.0 * s);
+        let mut seed = 7u64;
+        let mut jitter = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 0.6 * s
+        };
+        let pts: Vec<Vec3> = block([9, 8, 7], s, Vec3::ZERO)
+            .into_iter()
+            .map(|p| p + Vec3::new(jitter(), jitter(), jitter()))
+            .collect();
+        let xa: Vec<Vec3A> = pts.iter().map(|&p| p.into()).collect();
+        let nb = Neighbors::build(&pts, kernel.support());
+        let (vol, w0) = (s * s * s, kernel.value(0.0) * s * s * s);
+        for i in 0..pts.len() {
+            let js = nb.of(i);
+            let (mut ga, mut gb) = (vec![Vec3A::ZERO; js.len()], vec![Vec3A::ZERO; js.len()]);
+            let (mut wa, mut wb) = (vec![0.0f32; js.len()], vec![0.0f32; js.len()]);
+            let a = density_sums_scalar(&kernel, vol, w0, &xa, i, js, &mut ga, &mut wa);
+            // SAFETY: SSE2 is part of the x86-64 baseline.
+            let b = unsafe { density_sums_sse(&kernel, vol, w0, &xa, i, js, &mut gb, &mut wb) };
+            let bits = |w: &[f32]| w.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&wa), bits(&wb), "pair weights of {i}");
+            assert_eq!(a.0.to_bits(), b.0.to_bits(), "density of {i}");
+            assert_eq!(
+                Vec3::from(a.1).to_array().map(f32::to_bits),
+                Vec3::from(b.1).to_array().map(f32::to_bits)
+            );
+            assert_eq!(a.2.to_bits(), b.2.to_bits(), "squared gradients of {i}");
+            for (x, y) in ga.iter().zip(&gb) {
+                assert_eq!(
+                    Vec3::from(*x).to_array().map(f32::to_bits),
+                    Vec3::from(*y).to_array().map(f32::to_bits)
+                );
+            }
+        }
     }
 
     #[test]
