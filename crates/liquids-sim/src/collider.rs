@@ -123,7 +123,7 @@ pub(crate) enum Probe {
 /// How much a known clearance must exceed the step before [`resolve_probed`] takes the step
 /// without evaluating the shape (m): it covers the round-off of the bound and of the shape's
 /// distance, so the shortcut is taken only where the evaluated tests pass too.
-const CLEARANCE_SLACK: f32 = 1e-6;
+pub(crate) const CLEARANCE_SLACK: f32 = 1e-6;
 
 const MAX_MARCH: usize = 64;
 

@@ -20,7 +20,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::akinci::Adhesion;
-use crate::collider::{resolve, resolve_probed, Collider, Placed, Probe};
+use crate::collider::{resolve, resolve_probed, Collider, Placed, Probe, CLEARANCE_SLACK};
 use crate::csf::Csf;
 use crate::kernel::{CubicSpline, WallFraction};
 use crate::neighbors::{split_mut, Neighbors};
@@ -221,7 +221,8 @@ pub struct Fluid {
 }
 
 /// Lower bounds of each particle's distance to each solid (m), for the positions `x` (m) and
-/// the solids at `poses`: the next substep's collision holds them only where both still match.
+/// the solids at `poses`: the next substep's collision uses them where the positions still
+/// match, less how far a changed pose moves each particle in the solid's frame.
 #[derive(Clone, Debug)]
 struct Clearance {
     x: Vec<Vec3>,
@@ -371,17 +372,22 @@ impl Fluid {
         // and normal to each solid at the start of the iterations. Within the substep the wall
         // term uses their first-order expansion (displacements are a small fraction of a
         // spacing); the collision test uses the rigorous bound `d0 - |moved|`. The last
-        // substep's bounds, where they hold for these positions and poses, let the collision
-        // skip evaluating the solids, and where they show a solid beyond the kernel's reach
-        // they stand for its distance (with a zero normal, as beyond its bounds); the
-        // distances the collision evaluated at the predicted positions are not evaluated again.
+        // substep's bounds, where they hold for these positions (less what a changed pose
+        // moves them in the solid's frame), let the collision skip evaluating the solids, and
+        // where they show a solid beyond the kernel's reach they stand for its distance (with a
+        // zero normal, as beyond its bounds); the distances the collision evaluated at the
+        // predicted positions are not evaluated again.
         let far = h + margin;
         let v_pred: Vec<Vec3> = self.v.par_iter().map(|v| *v + g * dt).collect();
         let clear = self.clearance.as_ref().filter(|c| c.x == self.x);
-        let known: Vec<bool> = from
+        // The pose each bound was made for, where the solids are the same ones. A moving
+        // solid's pose at this substep's start can differ from the last substep's end in the
+        // last bits of the time; the bound then loses how far that moves the particle in the
+        // solid's frame (1-Lipschitz again), plus the round-off slack.
+        let made_for: Vec<Option<Pose>> = from
             .iter()
             .enumerate()
-            .map(|(b, f)| clear.is_some_and(|c| c.poses.get(b) == Some(&f.pose)))
+            .map(|(b, _)| clear.and_then(|c| c.poses.get(b).copied()))
             .collect();
         let predicted: Vec<(Vec3, StartDistance)> = self
             .x
@@ -394,8 +400,12 @@ impl Fluid {
                 let mut p = p0;
                 let mut probes = [Probe::Nothing; MAX_COLLIDERS];
                 for (b, (f, tt)) in from.iter().zip(&to).enumerate() {
-                    let clear_a = match clear {
-                        Some(c) if known[b] => c.lower[i][b],
+                    let clear_a = match (clear, made_for[b]) {
+                        (Some(c), Some(pose)) if pose == f.pose => c.lower[i][b],
+                        (Some(c), Some(pose)) => {
+                            let shift = (f.pose.inverse_apply(x) - pose.inverse_apply(x)).length();
+                            c.lower[i][b] - shift - CLEARANCE_SLACK
+                        }
                         _ => f32::NEG_INFINITY,
                     };
                     let (q, probe) = resolve_probed(
