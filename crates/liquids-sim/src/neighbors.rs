@@ -61,6 +61,7 @@ impl Neighbors {
             }
         }
         let sorted_pos: Vec<Vec3> = sorted.iter().map(|s| positions[s.1 as usize]).collect();
+        #[cfg(target_arch = "x86_64")]
         let (sx, sy, sz): (Vec<f32>, Vec<f32>, Vec<f32>) = (
             sorted_pos.iter().map(|p| p.x).collect(),
             sorted_pos.iter().map(|p| p.y).collect(),

@@ -380,15 +380,9 @@ impl Fluid {
         let far = h + margin;
         let v_pred: Vec<Vec3> = self.v.par_iter().map(|v| *v + g * dt).collect();
         let clear = self.clearance.as_ref().filter(|c| c.x == self.x);
-        // The pose each bound was made for, where the solids are the same ones. A moving
-        // solid's pose at this substep's start can differ from the last substep's end in the
-        // last bits of the time; the bound then loses how far that moves the particle in the
-        // solid's frame (1-Lipschitz again), plus the round-off slack.
-        let made_for: Vec<Option<Pose>> = from
-            .iter()
-            .enumerate()
-            .map(|(b, _)| clear.and_then(|c| c.poses.get(b).copied()))
-            .collect();
+        // A moving solid's pose at this substep's start can differ from the last substep's
+        // end in the last bits of the time; a bound then loses how far that moves the particle
+        // in the solid's frame (1-Lipschitz again), plus the round-off slack.
         let predicted: Vec<(Vec3, StartDistance)> = self
             .x
             .par_iter()
@@ -400,9 +394,9 @@ impl Fluid {
                 let mut p = p0;
                 let mut probes = [Probe::Nothing; MAX_COLLIDERS];
                 for (b, (f, tt)) in from.iter().zip(&to).enumerate() {
-                    let clear_a = match (clear, made_for[b]) {
-                        (Some(c), Some(pose)) if pose == f.pose => c.lower[i][b],
-                        (Some(c), Some(pose)) => {
+                    let clear_a = match clear.and_then(|c| Some((c, c.poses.get(b)?))) {
+                        Some((c, pose)) if *pose == f.pose => c.lower[i][b],
+                        Some((c, pose)) => {
                             let shift = (f.pose.inverse_apply(x) - pose.inverse_apply(x)).length();
                             c.lower[i][b] - shift - CLEARANCE_SLACK
                         }
