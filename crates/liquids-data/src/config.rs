@@ -144,13 +144,15 @@ impl DatasetConfig {
                 },
                 test_share: 0.34,
             }),
-            // The quick grid on all 18 fast pours at 60 and 90 % fills (each source into each
-            // target, poured fast so the pour lies inside the frames), 96 sequences of 90
-            // frames (3 s around the pour), 6 simulations held out. The standard diagnosis
-            // (docs/results/diagnosis-standard/) found the networks over-fit 6 training
-            // simulations (training F1 0.9, held-out 0.3-0.4), so the budget goes to twice the
-            // simulations and sequences rather than to longer training. 160x120 like quick: a
-            // network's iteration costs its pixels.
+            // The quick grid on 36 pours: each source into each target at 60 and 90 % fills,
+            // poured fast and part-way (both tilt through the pour inside the frames: 36-90
+            // and 40-100 degrees), 144 sequences of 90 frames (3 s around the pour), 12
+            // simulations held out. The standard diagnosis (docs/results/diagnosis-standard/)
+            // found the networks over-fit 6 training simulations (training F1 0.9, held-out
+            // 0.3-0.4) and that twice the training simulations moved E1 most (0.418 -> 0.729);
+            // on the glassy water 12 over-fit again, so the budget goes to the simulations and
+            // sequences rather than to longer training. 160x120 like quick: a network's
+            // iteration costs its pixels.
             "standard" => {
                 let mut c = DatasetConfig::preset("quick")?;
                 c.name = "standard".into();
@@ -160,12 +162,14 @@ impl DatasetConfig {
                         ["bowl", "dog-dish", "fruit-bowl"]
                             .iter()
                             .flat_map(move |dst| {
-                                ["60", "90"].map(|fill| format!("{src}-{dst}-{fill}-fast"))
+                                ["60", "90"].into_iter().flat_map(move |fill| {
+                                    ["fast", "partial"].map(|t| format!("{src}-{dst}-{fill}-{t}"))
+                                })
                             })
                     })
                     .collect();
                 c.sim_seconds = 5.0;
-                c.sequences = 96;
+                c.sequences = 144;
                 c.frames = [60, 150];
                 c.test_share = 0.34;
                 Ok(c)
@@ -512,7 +516,7 @@ mod tests {
             .unwrap()
             .resolve()
             .unwrap();
-        assert_eq!(s.scenes.len(), 18);
+        assert_eq!(s.scenes.len(), 36);
         assert!(DatasetConfig::preset("huge").is_err());
     }
 

@@ -55,8 +55,19 @@ pub struct ExperimentPreset {
     pub cnn_batch: usize,
     /// MF-CNN window.
     pub window: usize,
-    /// LSTM unroll for detection and for tracking.
+    /// LSTM unroll for detection and for tracking (frames per training item).
     pub unroll: [usize; 2],
+    /// Truncated back-propagation of the LSTM-CNNs: each unroll is trained in chunks of this
+    /// many frames, the state carried between them (`None`: the unroll, at most 32). With an
+    /// unroll as long as the sequences, the network is trained as it is tested, from frame 0
+    /// on, fed back its own output, not for a few frames after the truth.
+    #[serde(default)]
+    pub bptt: Option<usize>,
+    /// Training iterations of the detection LSTM-CNNs (E1, E2), when they differ from
+    /// `iterations`: an iteration is one item of `unroll[0]` frames, so a longer unroll
+    /// needs fewer of them for the same frames.
+    #[serde(default)]
+    pub detection_lstm_iterations: Option<usize>,
     /// Score each network on a fixed held-out subset every this many iterations while it
     /// trains (learning curves in `eval/<e>-<net>/curves.png`); `None`: only at the end.
     #[serde(default)]
@@ -105,6 +116,8 @@ impl ExperimentPreset {
                 cnn_batch: 32,
                 window: 32,
                 unroll: [32, 160],
+                bptt: None,
+                detection_lstm_iterations: None,
                 eval_every: Some(1000),
                 lstm_batch: 5,
                 lr: 1e-4,
@@ -124,6 +137,8 @@ impl ExperimentPreset {
                 cnn_batch: 4,
                 window: 4,
                 unroll: [6, 6],
+                bptt: None,
+                detection_lstm_iterations: None,
                 eval_every: Some(30),
                 lstm_batch: 1,
                 lr: 1e-3,
@@ -136,10 +151,13 @@ impl ExperimentPreset {
                 lr_schedule: LrSchedule::Constant,
                 augment: Augment::default(),
             }),
-            // Sized for one 2-core machine (about an hour, build apart), spent where the
-            // diagnoses say it pays (docs/results/diagnosis-quick/, diagnosis-standard/):
-            // - the data: 18 simulations, 96 sequences (the networks over-fit 6 training
-            //   simulations: training F1 0.9, held-out 0.3-0.4);
+            // Sized for one 2-core machine (about an hour and a half, build apart), spent
+            // where the diagnoses say it pays (docs/results/diagnosis-quick/,
+            // diagnosis-standard/, BENCHMARKS.md):
+            // - the data: 36 simulations, 144 sequences (the networks over-fit 6 training
+            //   simulations: training F1 0.9, held-out 0.3-0.4; 12 instead of 6 moved E1's
+            //   CNN most, 0.418 -> 0.729 on the water before surface tension; on the glassy
+            //   water the CNN over-fits its 12 again after iteration 800);
             // - augmentation, a mirror and a colour jitter of 0.2 (E1 CNN best F1 0.324 ->
             //   0.375 on the 9-simulation data), and a cosine learning-rate decay (0.204 ->
             //   0.324: no late spike in Adam's loss, the evaluated last weights are good ones);
@@ -158,8 +176,13 @@ impl ExperimentPreset {
             //   under-fit at 300 and cost less (E1 LSTM-CNN 0.627 -> 0.697); but 300 for E3's,
             //   whose LSTM-CNN's loss rises again past 300, training subset too (0.911 at 300,
             //   0.836 at 600);
-            // - the MF-CNN window (8) and the LSTM unroll (12) move toward the paper's 32 as
-            //   far as the budget allows.
+            // - the MF-CNN window (8) and the tracking LSTM unroll (12) move toward the
+            //   paper's 32 as far as the budget allows;
+            // - the detection LSTM-CNNs are unrolled over whole sequences (90 frames) in
+            //   chunks of 12, 80 of them (the frames of 600 items of 12): trained as they are
+            //   tested, from frame 0 fed back their own output. Unrolled 12 after the truth
+            //   they learnt to lean on it and at test, from zeros, stayed unsure (best
+            //   threshold 0.03, recall at 0.5 0.18): 0.400 -> 0.430, best threshold 0.24.
             "standard" => Ok(ExperimentPreset {
                 name: "standard".into(),
                 dataset: DatasetConfig::preset("standard").map_err(|_| bad())?,
@@ -170,7 +193,9 @@ impl ExperimentPreset {
                 tracking_chain: true,
                 cnn_batch: 4,
                 window: 8,
-                unroll: [12, 12],
+                unroll: [90, 12],
+                bptt: Some(12),
+                detection_lstm_iterations: Some(80),
                 eval_every: Some(100),
                 lstm_batch: 1,
                 lr: 1e-3,
@@ -228,7 +253,7 @@ impl ExperimentPreset {
         } else {
             self.unroll[1]
         };
-        c.bptt = c.unroll.min(32);
+        c.bptt = self.bptt.unwrap_or(c.unroll.min(32)).min(c.unroll);
         c.checkpoint_every = (c.iterations / 4).max(1);
         c.eval_every = self.eval_every;
         // E4 starts from E1's LSTM-CNN; with the chain, E1's and E2's recurrent and
@@ -264,6 +289,9 @@ impl ExperimentPreset {
         match (kind, self.cnn_iterations, self.tracking_iterations) {
             (ModelKind::Cnn, Some(n), _) => n,
             (_, _, Some(n)) if e == Experiment::E3 => n,
+            (ModelKind::Lstm, _, _) if matches!(e, Experiment::E1 | Experiment::E2) => {
+                self.detection_lstm_iterations.unwrap_or(self.iterations)
+            }
             _ => self.iterations,
         }
     }
@@ -643,7 +671,7 @@ fn report(
     let d = &preset.dataset;
     let _ = writeln!(
         s,
-        "Setup: {} simulations, {} sequences of {} frames at {}x{} ({} spp); {} training iterations per CNN and {} per MF-CNN and LSTM-CNN (CNN batch {}, MF-CNN window {}, LSTM-CNN unroll {} / {} batch {}), Adam lr {}{}{}; {}; {}. Test sets hold out whole simulations. Metric: pixel precision/recall at slack (Euclidean), micro-averaged over all test frames.\n",
+        "Setup: {} simulations, {} sequences of {} frames at {}x{} ({} spp); {} training iterations per CNN and {} per MF-CNN and LSTM-CNN{} (CNN batch {}, MF-CNN window {}, LSTM-CNN unroll {} / {}{} batch {}), Adam lr {}{}{}; {}; {}. Test sets hold out whole simulations. Metric: pixel precision/recall at slack (Euclidean), micro-averaged over all test frames.\n",
         if d.scenes.iter().any(|x| x == "all") { 81 } else { d.scenes.len() },
         d.sequences,
         d.frames[1] - d.frames[0],
@@ -655,10 +683,18 @@ fn report(
             Some(n) if n != preset.iterations => format!("{} ({n} in E3)", preset.iterations),
             _ => preset.iterations.to_string(),
         },
+        match preset.detection_lstm_iterations {
+            Some(n) if n != preset.iterations => format!(" ({n} per detection LSTM-CNN, E1's and E2's)"),
+            _ => String::new(),
+        },
         preset.cnn_batch,
         preset.window,
         preset.unroll[0],
         preset.unroll[1],
+        match preset.bptt {
+            Some(b) => format!(" in truncated chunks of {b}"),
+            None => String::new(),
+        },
         preset.lstm_batch,
         preset.lr,
         match (preset.init_lr, preset.init_trunk_lr) {
@@ -809,4 +845,35 @@ fn report(
         let _ = writeln!(s, "- {name}: {secs:.1} s");
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn standard_trains_its_detection_lstms_over_whole_sequences() {
+        let p = ExperimentPreset::named("standard").unwrap();
+        let frames = (p.dataset.frames[1] - p.dataset.frames[0]) as usize;
+        let (d, o) = (Path::new("D"), Path::new("O"));
+        let cfg = |e, task| p.train_config(e, ModelKind::Lstm, task, d, o);
+        for e in [Experiment::E1, Experiment::E2] {
+            let c = cfg(e, Task::Detection);
+            assert_eq!((c.unroll, c.bptt, c.iterations), (frames, 12, 80), "{e}");
+            // The frames of 600 items of 12.
+            assert_eq!(c.iterations * c.unroll, 600 * 12);
+        }
+        let c = cfg(Experiment::E3, Task::Tracking);
+        assert_eq!((c.unroll, c.bptt, c.iterations), (12, 12, 300));
+        let c = cfg(Experiment::E4, Task::Both);
+        assert_eq!((c.unroll, c.bptt, c.iterations), (12, 12, 600));
+        // Without `bptt`, an unroll is one chunk of at most 32 frames.
+        let paper = ExperimentPreset::named("paper").unwrap();
+        let c = paper.train_config(Experiment::E3, ModelKind::Lstm, Task::Tracking, d, o);
+        assert_eq!((c.unroll, c.bptt), (160, 32));
+        assert_eq!(
+            paper.iterations_of(Experiment::E1, ModelKind::Lstm),
+            paper.iterations
+        );
+    }
 }

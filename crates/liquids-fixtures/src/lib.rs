@@ -87,6 +87,8 @@ pub fn experiment() -> ExperimentPreset {
         cnn_batch: 2,
         window: 2,
         unroll: [3, 3],
+        bptt: None,
+        detection_lstm_iterations: None,
         eval_every: Some(2),
         lstm_batch: 1,
         lr: 1e-3,

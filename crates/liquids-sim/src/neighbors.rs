@@ -47,7 +47,7 @@ impl Neighbors {
         let r2 = radius * radius;
         let cells_of: Vec<[i64; 3]> = positions.par_iter().map(|p| cell_of(*p, inv)).collect();
         let mut sorted: Vec<(i64, u32)> = cells_of
-            .iter()
+            .par_iter()
             .enumerate()
             .map(|(i, c)| (key(*c), i as u32))
             .collect();
@@ -60,12 +60,12 @@ impl Neighbors {
                 _ => cells.push((s.0, k as u32, k as u32 + 1)),
             }
         }
-        let sorted_pos: Vec<Vec3> = sorted.iter().map(|s| positions[s.1 as usize]).collect();
+        let sorted_pos: Vec<Vec3> = sorted.par_iter().map(|s| positions[s.1 as usize]).collect();
         #[cfg(target_arch = "x86_64")]
         let (sx, sy, sz): (Vec<f32>, Vec<f32>, Vec<f32>) = (
-            sorted_pos.iter().map(|p| p.x).collect(),
-            sorted_pos.iter().map(|p| p.y).collect(),
-            sorted_pos.iter().map(|p| p.z).collect(),
+            sorted_pos.par_iter().map(|p| p.x).collect(),
+            sorted_pos.par_iter().map(|p| p.y).collect(),
+            sorted_pos.par_iter().map(|p| p.z).collect(),
         );
         // Per occupied cell: the lists of its particles, found among the 9 contiguous runs of
         // the 27 surrounding cells.
@@ -117,31 +117,34 @@ impl Neighbors {
                 (counts, list)
             })
             .collect();
-        // Scatter into particle order.
+        // Scatter into particle order: each particle's list, found through its place in the
+        // sorted order, copied into its own slice (in parallel: this was an eighth of the
+        // solver's serial time).
         let n = positions.len();
-        let mut count = vec![0u32; n];
-        for (&(_, first, _), (counts, _)) in cells.iter().zip(&per_cell) {
-            for (k, c) in counts.iter().enumerate() {
-                count[sorted[first as usize + k].1 as usize] = *c;
+        let mut lists: Vec<&[u32]> = Vec::with_capacity(n);
+        for (counts, list) in &per_cell {
+            let mut at = 0usize;
+            for c in counts {
+                lists.push(&list[at..at + *c as usize]);
+                at += *c as usize;
             }
+        }
+        let mut rank = vec![0u32; n];
+        for (k, s) in sorted.iter().enumerate() {
+            rank[s.1 as usize] = k as u32;
         }
         let mut offsets = Vec::with_capacity(n + 1);
         let mut total = 0u32;
         offsets.push(0);
-        for c in &count {
-            total += c;
+        for r in &rank {
+            total += lists[*r as usize].len() as u32;
             offsets.push(total);
         }
         let mut indices = vec![0u32; total as usize];
-        for (&(_, first, _), (counts, list)) in cells.iter().zip(&per_cell) {
-            let mut at = 0usize;
-            for (k, c) in counts.iter().enumerate() {
-                let i = sorted[first as usize + k].1 as usize;
-                let o = offsets[i] as usize;
-                indices[o..o + *c as usize].copy_from_slice(&list[at..at + *c as usize]);
-                at += *c as usize;
-            }
-        }
+        split_mut(&mut indices, &offsets)
+            .into_par_iter()
+            .zip(rank.par_iter())
+            .for_each(|(dst, &r)| dst.copy_from_slice(lists[r as usize]));
         Neighbors { offsets, indices }
     }
 }

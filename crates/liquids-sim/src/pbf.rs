@@ -218,6 +218,17 @@ pub struct Fluid {
     adhesion: Option<Adhesion>,
     /// What the last substep knew of the distance to the solids at its end.
     clearance: Option<Clearance>,
+    /// The per-pair buffers of the last substep, kept for the next: every pair's entries are
+    /// written by the first density pass before anything reads them, so they need no
+    /// clearing (zeroing them anew each substep was a sixth of the solver's serial time).
+    pairs: PairBuffers,
+}
+
+/// Per neighbour pair: the kernel gradient and `V W`.
+#[derive(Clone, Debug, Default)]
+struct PairBuffers {
+    grads: Vec<Vec3A>,
+    weights: Vec<f32>,
 }
 
 /// Lower bounds of each particle's distance to each solid (m), for the positions `x` (m) and
@@ -285,6 +296,7 @@ impl Fluid {
             tension_age: 0.0,
             adhesion,
             clearance: None,
+            pairs: PairBuffers::default(),
         })
     }
 
@@ -383,7 +395,7 @@ impl Fluid {
         // A moving solid's pose at this substep's start can differ from the last substep's
         // end in the last bits of the time; a bound then loses how far that moves the particle
         // in the solid's frame (1-Lipschitz again), plus the round-off slack.
-        let predicted: Vec<(Vec3, StartDistance)> = self
+        let (mut xp, start_dist): (Vec<Vec3>, Vec<StartDistance>) = self
             .x
             .par_iter()
             .with_min_len(CHUNK)
@@ -421,8 +433,7 @@ impl Fluid {
                 }
                 (p, (d, n))
             })
-            .collect();
-        let (mut xp, start_dist): (Vec<Vec3>, Vec<StartDistance>) = predicted.into_iter().unzip();
+            .unzip();
 
         let nb = Neighbors::build(&xp, h);
         let start = xp.clone();
@@ -432,13 +443,21 @@ impl Fluid {
         let mut compression;
         // Kernel gradients of every neighbour pair, shared by the two passes of an iteration.
         // (SIMD-width vectors for the pair loops.)
-        let mut grads = vec![Vec3A::ZERO; nb.indices.len()];
+        let PairBuffers {
+            mut grads,
+            mut weights,
+        } = std::mem::take(&mut self.pairs);
+        grads.resize(nb.indices.len(), Vec3A::ZERO);
         // And `V W` of every pair, which the XSPH smoothing reuses from the last iteration.
-        let mut weights = vec![0.0f32; nb.indices.len()];
+        weights.resize(nb.indices.len(), 0.0);
         let omega = cfg.over_relaxation;
         let mut dens: Vec<Density>;
         loop {
-            let xa: Vec<Vec3A> = xp.iter().map(|&p| p.into()).collect();
+            let xa: Vec<Vec3A> = xp
+                .par_iter()
+                .with_min_len(CHUNK)
+                .map(|&p| p.into())
+                .collect();
             dens = split_mut(&mut grads, &nb.offsets)
                 .into_par_iter()
                 .zip(split_mut(&mut weights, &nb.offsets))
@@ -482,7 +501,11 @@ impl Fluid {
                 break;
             }
             iterations += 1;
-            let lambda: Vec<f32> = dens.iter().map(|d| d.lambda * omega).collect();
+            let lambda: Vec<f32> = dens
+                .par_iter()
+                .with_min_len(CHUNK)
+                .map(|d| d.lambda * omega)
+                .collect();
             xp = (0..xp.len())
                 .into_par_iter()
                 .with_min_len(CHUNK)
@@ -605,16 +628,24 @@ impl Fluid {
             })
             .collect();
 
-        let mut vmax = 0.0f32;
-        for (v, _, _) in &walls {
-            let s = v.length();
-            if !s.is_finite() {
-                return Err(Error::BlowUp {
-                    time_s: t + dt64,
-                    speed: f64::NAN,
-                });
-            }
-            vmax = vmax.max(s);
+        // The largest speed (max is exact in any order; a non-finite one counts as infinite).
+        let vmax = walls
+            .par_iter()
+            .with_min_len(CHUNK)
+            .map(|(v, _, _)| {
+                let s = v.length();
+                if s.is_finite() {
+                    s
+                } else {
+                    f32::INFINITY
+                }
+            })
+            .reduce(|| 0.0f32, f32::max);
+        if !vmax.is_finite() {
+            return Err(Error::BlowUp {
+                time_s: t + dt64,
+                speed: f64::NAN,
+            });
         }
         if vmax > cfg.max_speed {
             return Err(Error::BlowUp {
@@ -622,13 +653,14 @@ impl Fluid {
                 speed: vmax as f64,
             });
         }
-        self.v = walls.iter().map(|w| w.0).collect();
+        self.v = walls.par_iter().with_min_len(CHUNK).map(|w| w.0).collect();
         self.clearance = Some(Clearance {
             x: xp.clone(),
             poses: to.iter().map(|c| c.pose).collect(),
-            lower: walls.iter().map(|w| w.2).collect(),
+            lower: walls.par_iter().with_min_len(CHUNK).map(|w| w.2).collect(),
         });
         self.x = xp;
+        self.pairs = PairBuffers { grads, weights };
 
         if let Some(st) = stats {
             st.substeps += 1;
