@@ -117,34 +117,32 @@ impl Neighbors {
                 (counts, list)
             })
             .collect();
-        // Scatter into particle order: each particle's list, found through its place in the
-        // sorted order, copied into its own slice (in parallel: this was an eighth of the
-        // solver's serial time).
+        // Scatter into particle order: each particle's list (the cells' lists run in sorted
+        // order) copied into its own slice, in parallel (this was an eighth of the solver's
+        // serial time).
         let n = positions.len();
-        let mut lists: Vec<&[u32]> = Vec::with_capacity(n);
+        let mut lists: Vec<&[u32]> = vec![&[]; n];
+        let mut k = 0usize;
         for (counts, list) in &per_cell {
             let mut at = 0usize;
-            for c in counts {
-                lists.push(&list[at..at + *c as usize]);
-                at += *c as usize;
+            for &c in counts {
+                lists[sorted[k].1 as usize] = &list[at..at + c as usize];
+                at += c as usize;
+                k += 1;
             }
-        }
-        let mut rank = vec![0u32; n];
-        for (k, s) in sorted.iter().enumerate() {
-            rank[s.1 as usize] = k as u32;
         }
         let mut offsets = Vec::with_capacity(n + 1);
         let mut total = 0u32;
         offsets.push(0);
-        for r in &rank {
-            total += lists[*r as usize].len() as u32;
+        for l in &lists {
+            total += l.len() as u32;
             offsets.push(total);
         }
         let mut indices = vec![0u32; total as usize];
         split_mut(&mut indices, &offsets)
             .into_par_iter()
-            .zip(rank.par_iter())
-            .for_each(|(dst, &r)| dst.copy_from_slice(lists[r as usize]));
+            .zip(lists.par_iter())
+            .for_each(|(dst, src)| dst.copy_from_slice(src));
         Neighbors { offsets, indices }
     }
 }
