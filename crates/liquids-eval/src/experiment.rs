@@ -101,8 +101,8 @@ impl ExperimentPreset {
     /// The names [`ExperimentPreset::named`] takes.
     pub const NAMES: [&'static str; 3] = ["quick", "standard", "paper"];
 
-    /// `quick` (minutes on 2 cores), `standard` (about an hour on 2 cores) or `paper` (the
-    /// paper's schedule, for a GPU cluster).
+    /// `quick` (minutes on 2 cores), `standard` (about an hour and a half on 2 cores) or
+    /// `paper` (the paper's schedule, for a GPU cluster).
     pub fn named(name: &str) -> Result<ExperimentPreset> {
         let bad = || Error::File {
             path: PathBuf::from(name),
@@ -151,8 +151,8 @@ impl ExperimentPreset {
                 lr_schedule: LrSchedule::Constant,
                 augment: Augment::default(),
             }),
-            // Sized for one 2-core machine (about an hour and a half, build apart), spent
-            // where the diagnoses say it pays (docs/results/diagnosis-quick/,
+            // Sized for one 2-core machine (about an hour and a half, 97 min measured, build
+            // apart), spent where the diagnoses say it pays (docs/results/diagnosis-quick/,
             // diagnosis-standard/, BENCHMARKS.md):
             // - the data: 36 simulations, 144 sequences (the networks over-fit 6 training
             //   simulations: training F1 0.9, held-out 0.3-0.4; 12 instead of 6 moved E1's
@@ -179,10 +179,12 @@ impl ExperimentPreset {
             // - the MF-CNN window (8) and the tracking LSTM unroll (12) move toward the
             //   paper's 32 as far as the budget allows;
             // - the detection LSTM-CNNs are unrolled over whole sequences (90 frames) in
-            //   chunks of 12, 80 of them (the frames of 600 items of 12): trained as they are
-            //   tested, from frame 0 fed back their own output. Unrolled 12 after the truth
-            //   they learnt to lean on it and at test, from zeros, stayed unsure (best
-            //   threshold 0.03, recall at 0.5 0.18): 0.400 -> 0.430, best threshold 0.24.
+            //   chunks of 12: trained as they are tested, from frame 0 fed back their own
+            //   output. Unrolled 12 after the truth they learnt to lean on it and at test,
+            //   from zeros, stayed unsure (best threshold 0.03, recall at 0.5 0.18): 0.400 ->
+            //   0.430, best threshold 0.24. 160 of them (the frames of 1,200 items of 12): at
+            //   80 they under-fit (training subset loss 0.080 against the CNN's 0.067), and
+            //   160 gave 0.501 against 0.470 (paired interval +0.007 .. +0.056).
             "standard" => Ok(ExperimentPreset {
                 name: "standard".into(),
                 dataset: DatasetConfig::preset("standard").map_err(|_| bad())?,
@@ -195,7 +197,7 @@ impl ExperimentPreset {
                 window: 8,
                 unroll: [90, 12],
                 bptt: Some(12),
-                detection_lstm_iterations: Some(80),
+                detection_lstm_iterations: Some(160),
                 eval_every: Some(100),
                 lstm_batch: 1,
                 lr: 1e-3,
@@ -517,8 +519,12 @@ pub fn run(
             let eval_dir = out.join("eval").join(&name);
             let summary_path = eval_dir.join("summary.json");
             let t = Instant::now();
-            // Reused only when the summary, the per-sequence counts and the grid's selected
-            // frames are all there.
+            // Reused only when the network was not (re)trained just now and the summary, the
+            // per-sequence counts and the grid's selected frames are all there: a stage
+            // resumed or lengthened scores its new weights.
+            if !done && eval_dir.exists() {
+                std::fs::remove_dir_all(&eval_dir).map_err(io(&eval_dir))?;
+            }
             let reuse = std::fs::read_to_string(&summary_path)
                 .ok()
                 .and_then(|s| serde_json::from_str::<Summary>(&s).ok())
@@ -646,16 +652,10 @@ fn ordering(a: Option<&Row>, b: Option<&Row>, slack: f64) -> String {
     };
     match bootstrap_difference(&groups(a), &groups(b), k, paired, BOOTSTRAP_RESAMPLES, 0) {
         None => "undefined".into(),
-        Some([lo, hi]) => {
-            let verdict = if lo > 0.0 {
-                "held"
-            } else if hi < 0.0 {
-                "did not hold"
-            } else {
-                "cannot be told apart"
-            };
-            format!("{verdict}, difference {lo:+.3} .. {hi:+.3}")
-        }
+        Some([lo, hi]) => format!(
+            "{}, difference {lo:+.3} .. {hi:+.3}",
+            crate::compare::Verdict::of(lo, hi).words()
+        ),
     }
 }
 
@@ -859,9 +859,9 @@ mod tests {
         let cfg = |e, task| p.train_config(e, ModelKind::Lstm, task, d, o);
         for e in [Experiment::E1, Experiment::E2] {
             let c = cfg(e, Task::Detection);
-            assert_eq!((c.unroll, c.bptt, c.iterations), (frames, 12, 80), "{e}");
-            // The frames of 600 items of 12.
-            assert_eq!(c.iterations * c.unroll, 600 * 12);
+            assert_eq!((c.unroll, c.bptt, c.iterations), (frames, 12, 160), "{e}");
+            // The frames of 1,200 items of 12.
+            assert_eq!(c.iterations * c.unroll, 1200 * 12);
         }
         let c = cfg(Experiment::E3, Task::Tracking);
         assert_eq!((c.unroll, c.bptt, c.iterations), (12, 12, 300));

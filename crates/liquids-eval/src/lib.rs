@@ -2,6 +2,7 @@
 //! at slack over all thresholds in one pass, and reports (`pr.csv`, `summary.json`, curves as
 //! `pr.svg` and `pr.png`), heatmap videos and qualitative grids.
 
+pub mod compare;
 pub mod edt;
 pub mod evaluation;
 pub mod experiment;

@@ -277,7 +277,7 @@ impl Counts {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     fn mask(w: usize, h: usize, on: &[(usize, usize)]) -> Vec<bool> {
@@ -350,26 +350,30 @@ mod tests {
         assert_eq!(c.summary().average_precision, None);
     }
 
-    #[test]
-    fn the_difference_interval_tells_a_clear_winner_from_a_tie() {
+    /// Sequence `k`'s counts at slacks 0 and 2 for a network that finds the truth (`good`)
+    /// or predicts a shifted, noisier copy (as good within 2 pixels, worse at 0): a 12x10
+    /// frame whose truth is every fifth pixel. Shared with the other modules' tests.
+    pub(crate) fn scored_sequence(good: bool, k: usize) -> Accumulator {
         let (w, h) = (12, 10);
         let truth: Vec<bool> = (0..w * h).map(|i| i % 5 == 0).collect();
-        // Sequence k: network a finds the truth, b predicts a shifted, noisier copy.
-        let seq = |good: bool, k: usize| {
-            let p: Vec<f32> = (0..w * h)
-                .map(|i| {
-                    let hit = if good { truth[i] } else { (i + k) % 3 == 0 };
-                    if hit {
-                        0.9
-                    } else {
-                        0.1
-                    }
-                })
-                .collect();
-            let mut acc = Accumulator::new(&[0.0, 2.0]);
-            acc.add(&p, &truth, w, h);
-            acc
-        };
+        let p: Vec<f32> = (0..w * h)
+            .map(|i| {
+                let hit = if good { truth[i] } else { (i + k) % 3 == 0 };
+                if hit {
+                    0.9
+                } else {
+                    0.1
+                }
+            })
+            .collect();
+        let mut acc = Accumulator::new(&[0.0, 2.0]);
+        acc.add(&p, &truth, w, h);
+        acc
+    }
+
+    #[test]
+    fn the_difference_interval_tells_a_clear_winner_from_a_tie() {
+        let seq = scored_sequence;
         let a: Vec<Accumulator> = (0..8).map(|k| seq(true, k)).collect();
         let b: Vec<Accumulator> = (0..8).map(|k| seq(false, k)).collect();
         let [lo, hi] = bootstrap_difference(&a, &b, 0, true, 200, 0).unwrap();

@@ -1,9 +1,10 @@
 //! A tiny end-to-end experiment: dataset, training, evaluation, report; a rerun reuses every
-//! stage and a lost stage is redone.
+//! stage, a lost stage is redone and a lengthened one trained on and scored anew.
 
 use burn::tensor::Device;
 use liquids_data::Experiment;
 use liquids_eval::experiment::{run, ExperimentPreset};
+use liquids_nets::ModelKind;
 
 #[test]
 fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
@@ -231,6 +232,31 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         "{third:?}"
     );
     assert!(out.join("eval/e3-lstm/selected/index.json").exists());
+    // A stage lengthened trains on from its checkpoint and scores its new weights, not the
+    // evaluation of the shorter run.
+    let mut longer = preset.clone();
+    longer.tracking_iterations = Some(preset.iterations_of(Experiment::E3, ModelKind::Lstm) + 1);
+    let mut want = vec!["dataset".to_string()];
+    for (kind, _) in ExperimentPreset::networks(Experiment::E3) {
+        if longer.iterations_of(Experiment::E3, kind) != preset.iterations_of(Experiment::E3, kind)
+        {
+            want.push(format!("training e3-{}", kind.name()));
+            want.push(format!("evaluating e3-{}", kind.name()));
+        }
+    }
+    assert!(want.len() > 1);
+    let mut fourth = Vec::new();
+    let rows4 = run(
+        &[Experiment::E3],
+        &longer,
+        &out,
+        &Device::flex(),
+        &mut |m| fourth.push(m.to_string()),
+    )
+    .unwrap();
+    assert_eq!(fourth, want, "{fourth:?}");
+    let lstm = rows4.iter().find(|r| r.model == ModelKind::Lstm).unwrap();
+    assert!(lstm.seconds[0] > 0.0 && lstm.seconds[1] > 0.0);
     // An unknown preset is named.
     assert!(ExperimentPreset::named("huge")
         .unwrap_err()

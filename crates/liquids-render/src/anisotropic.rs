@@ -81,76 +81,89 @@ struct Kernel {
 /// The kernels of `positions` for support `h` (m).
 fn kernels(positions: &[Vec3], h: f32, a: &Anisotropy) -> Vec<Kernel> {
     let reach = 2.0 * h;
-    let nb = Neighbors::build(positions, reach);
     let w0 = sigma(h);
-    positions
-        .par_iter()
-        .enumerate()
-        .map(|(i, &x)| {
-            let list = nb.of(i);
-            // Number density (the particle included) -> volume, as splashsurf.
-            // The weighted means over the support (for the smoothed centre) and over twice it
-            // (for the covariance).
-            let mut density = w0 * spline(0.0);
-            let (mut sn, mut near) = (1.0f32, x);
-            let (mut sw, mut mean) = (1.0f32, x);
-            for &j in list {
-                let p = positions[j as usize];
-                let d = (p - x).length();
-                density += w0 * spline(d / h);
-                if d < h {
-                    let q = d / h;
-                    let w = 1.0 - q * q * q;
-                    sn += w;
-                    near += w * p;
-                }
-                let q = d / reach;
+    Neighbors::map_neighborhoods(positions, reach, |i, list| {
+        let x = positions[i];
+        // Number density (the particle included) -> volume, as splashsurf.
+        // The weighted means over the support (for the smoothed centre) and over twice it
+        // (for the covariance), and the covariance's second moments, in one pass over the
+        // offsets `d = p - x` (the particle itself adds weight 1 at d = 0): the covariance
+        // about the mean is `S / sw - m m^T`, `m` the mean offset. Offsets are a few
+        // spacings, so the subtraction loses nothing that matters in f32; one pass instead
+        // of a second over the 270 neighbours of a bulk particle was a third of the kernels'
+        // time (measured with `perf` on a render).
+        let mut density = w0 * spline(0.0);
+        let (mut sn, mut near) = (1.0f32, Vec3::ZERO);
+        let (mut sw, mut mean) = (1.0f32, Vec3::ZERO);
+        let (mut sxx, mut syy, mut szz) = (0.0f32, 0.0f32, 0.0f32);
+        let (mut sxy, mut sxz, mut syz) = (0.0f32, 0.0f32, 0.0f32);
+        for &p in list {
+            let d = p - x;
+            let dist = d.length();
+            if dist < h {
+                // (The spline is zero beyond the support.)
+                let q = dist / h;
+                density += w0 * spline(q);
                 let w = 1.0 - q * q * q;
-                sw += w;
-                mean += w * p;
+                sn += w;
+                near += w * d;
             }
-            mean /= sw;
-            near /= sn;
-            let centre = x + a.smoothing * (near - x);
-            let round = Mat3::IDENTITY / h;
-            let (g, stretch) = if list.len() < a.min_neighbors {
+            let q = dist / reach;
+            let w = 1.0 - q * q * q;
+            sw += w;
+            mean += w * d;
+            let wd = w * d;
+            sxx += wd.x * d.x;
+            syy += wd.y * d.y;
+            szz += wd.z * d.z;
+            sxy += wd.x * d.y;
+            sxz += wd.x * d.z;
+            syz += wd.y * d.z;
+        }
+        let m = mean / sw;
+        let centre = x + a.smoothing * (near / sn);
+        let round = Mat3::IDENTITY / h;
+        let (g, stretch) = if list.len() < a.min_neighbors {
+            (round, Vec3::splat(1.0))
+        } else {
+            let inv = 1.0 / sw;
+            let c = Matrix3::new(
+                sxx * inv - m.x * m.x,
+                sxy * inv - m.x * m.y,
+                sxz * inv - m.x * m.z,
+                sxy * inv - m.x * m.y,
+                syy * inv - m.y * m.y,
+                syz * inv - m.y * m.z,
+                sxz * inv - m.x * m.z,
+                syz * inv - m.y * m.z,
+                szz * inv - m.z * m.z,
+            );
+            let e = c.symmetric_eigen();
+            let top = e.eigenvalues.max();
+            if top <= 0.0 || !top.is_finite() {
                 (round, Vec3::splat(1.0))
             } else {
-                let mut c = Matrix3::<f32>::zeros();
-                for p in std::iter::once(x).chain(list.iter().map(|&j| positions[j as usize])) {
-                    let q = (p - x).length() / reach;
-                    let w = 1.0 - q * q * q;
-                    let d = Vector3::new(p.x - mean.x, p.y - mean.y, p.z - mean.z);
-                    c += w * d * d.transpose();
-                }
-                c /= sw;
-                let e = c.symmetric_eigen();
-                let top = e.eigenvalues.max();
-                if top <= 0.0 || !top.is_finite() {
-                    (round, Vec3::splat(1.0))
-                } else {
-                    let s = e.eigenvalues.map(|v| v.max(top / a.max_stretch));
-                    let norm = (s[0] * s[1] * s[2]).cbrt();
-                    let s = s / norm;
-                    let r = &e.eigenvectors;
-                    let col = |k: usize| Vec3::new(r[(0, k)], r[(1, k)], r[(2, k)]);
-                    let (r0, r1, r2) = (col(0), col(1), col(2));
-                    let rot = Mat3::from_cols(r0, r1, r2);
-                    let inv = Mat3::from_diagonal(Vec3::new(1.0 / s[0], 1.0 / s[1], 1.0 / s[2]));
-                    // Box half-extent along world axis a: h * |row a of R diag(s)|.
-                    let rs = rot * Mat3::from_diagonal(Vec3::new(s[0], s[1], s[2]));
-                    let ext = Vec3::new(rs.row(0).length(), rs.row(1).length(), rs.row(2).length());
-                    (rot * inv * rot.transpose() / h, ext)
-                }
-            };
-            Kernel {
-                centre,
-                g,
-                half: stretch * h,
-                volume: 1.0 / density,
+                let s = e.eigenvalues.map(|v| v.max(top / a.max_stretch));
+                let norm = (s[0] * s[1] * s[2]).cbrt();
+                let s = s / norm;
+                let r = &e.eigenvectors;
+                let col = |k: usize| Vec3::new(r[(0, k)], r[(1, k)], r[(2, k)]);
+                let (r0, r1, r2) = (col(0), col(1), col(2));
+                let rot = Mat3::from_cols(r0, r1, r2);
+                let inv = Mat3::from_diagonal(Vec3::new(1.0 / s[0], 1.0 / s[1], 1.0 / s[2]));
+                // Box half-extent along world axis a: h * |row a of R diag(s)|.
+                let rs = rot * Mat3::from_diagonal(Vec3::new(s[0], s[1], s[2]));
+                let ext = Vec3::new(rs.row(0).length(), rs.row(1).length(), rs.row(2).length());
+                (rot * inv * rot.transpose() / h, ext)
             }
-        })
-        .collect()
+        };
+        Kernel {
+            centre,
+            g,
+            half: stretch * h,
+            volume: 1.0 / density,
+        }
+    })
 }
 
 /// The surface mesh (splashsurf's) of `positions` with anisotropic kernels of support `h`
@@ -217,15 +230,37 @@ pub fn reconstruct(
                 let (ay, by) = range(k, 1, ny);
                 let (az, bz) = range(k, 2, nz);
                 let scale = w0 * k.volume;
+                // Along a z row the kernel's argument `G (p - c)` is `a + t b`, `t` the points
+                // from the one nearest the centre: only the points where `|a + t b| < 1` can
+                // add to the field, so each row runs over its roots (a point wider each side
+                // for round-off), stepping `a + t b` by `b`, and rows that miss the ellipsoid
+                // are skipped: the box's corners, half its points, are not visited, and a
+                // point costs an add instead of a matrix product.
+                let zc = ((k.centre.z - origin.z) / cell).round();
+                let b = k.g * Vec3::new(0.0, 0.0, cell);
+                let bb = b.length_squared();
                 for xi in ax.max(x0)..bx.min(x1) {
                     for yi in ay..by {
                         let base = (xi - x0) * layer + yi * nz;
-                        for zi in az..bz {
-                            let p = origin + Vec3::new(xi as f32, yi as f32, zi as f32) * cell;
-                            let q = (k.g * (p - k.centre)).length();
-                            if q < 1.0 {
-                                chunk[base + zi] += scale * spline(q);
+                        let row = origin + Vec3::new(xi as f32, yi as f32, zc) * cell;
+                        let a = k.g * (row - k.centre);
+                        let (ab, aa) = (a.dot(b), a.length_squared());
+                        // `aa - ab^2 / bb` is the least `|a + t b|^2` along the row.
+                        if aa - ab * ab / bb > 1.001 {
+                            continue;
+                        }
+                        let root = ((ab * ab - bb * (aa - 1.0)).max(0.0)).sqrt();
+                        let t0 = ((-ab - root) / bb).floor() - 1.0 + zc;
+                        let t1 = ((-ab + root) / bb).ceil() + 2.0 + zc;
+                        let za = (t0.max(0.0) as usize).max(az);
+                        let zb = (t1.max(0.0) as usize).min(bz);
+                        let mut v = a + b * (za as f32 - zc);
+                        for value in &mut chunk[base + za..base + za.max(zb)] {
+                            let q2 = v.length_squared();
+                            if q2 < 1.0 {
+                                *value += scale * spline(q2.sqrt());
                             }
+                            v += b;
                         }
                     }
                 }

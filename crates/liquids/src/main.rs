@@ -36,6 +36,8 @@ enum Command {
     Real(cmd::real::Args),
     /// Score liquid-probability maps against labels: precision and recall at slack.
     Eval(cmd::eval::Args),
+    /// Compare two evaluations: each one's best F1 and the 95 % bootstrap interval of B - A.
+    Compare(cmd::compare::Args),
     /// Run the paper's experiments end to end (dataset, training, evaluation, REPORT.md).
     Experiment(cmd::experiment::Args),
     /// Throughput measurements (not tests).
@@ -62,6 +64,7 @@ fn main() {
         Command::Train(a) => cmd::train::run(a, cli.quiet),
         Command::Predict(a) => cmd::predict::run(a, cli.quiet),
         Command::Eval(a) => cmd::eval::run(a, cli.quiet),
+        Command::Compare(a) => cmd::compare::run(a),
         Command::Real(a) => cmd::real::run(a, cli.quiet),
         Command::Experiment(a) => cmd::experiment::run_cmd(a, cli.quiet),
         Command::Bench(a) => cmd::bench::run(a, cli.quiet),

@@ -884,3 +884,95 @@ fn pour_refuses_what_it_cannot_do_and_says_why() {
     );
     assert!(!out.exists());
 }
+
+#[test]
+fn compare_judges_two_evaluations_and_names_what_is_missing() {
+    use liquids_eval::evaluation::write_sequences;
+    use liquids_eval::Accumulator;
+    let d = tempfile::tempdir().unwrap();
+    // Eight test sequences; B finds the liquid, A a shifted copy of it.
+    let (w, h) = (12, 10);
+    let truth: Vec<bool> = (0..w * h).map(|i| i % 5 == 0).collect();
+    let eval = |name: &str, good: bool| {
+        let per: Vec<(String, Accumulator)> = (0..8)
+            .map(|k| {
+                let p: Vec<f32> = (0..w * h)
+                    .map(|i| {
+                        let hit = if good { truth[i] } else { (i + k) % 3 == 0 };
+                        if hit {
+                            0.9
+                        } else {
+                            0.1
+                        }
+                    })
+                    .collect();
+                let mut acc = Accumulator::new(&[0.0, 1.0, 2.0, 4.0, 8.0]);
+                acc.add(&p, &truth, w, h);
+                (format!("s{k:06}"), acc)
+            })
+            .collect();
+        let dir = d.path().join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        write_sequences(&dir, &per).unwrap();
+        dir
+    };
+    let (a, b) = (eval("a", false), eval("b", true));
+    // (A's shifted copy is as good as B within 2 pixels: compared at slack 0.)
+    let o = liquids(
+        &[
+            "compare",
+            a.to_str().unwrap(),
+            b.to_str().unwrap(),
+            "--slack",
+            "0",
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("paired") && text.contains("B > A held"),
+        "{text}"
+    );
+    let o = liquids(
+        &[
+            "compare",
+            b.to_str().unwrap(),
+            a.to_str().unwrap(),
+            "--slack",
+            "0",
+            "--json",
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["verdict"], "did_not_hold");
+    assert_eq!(j["paired"], true);
+    assert!(j["difference_ci95"][1].as_f64().unwrap() < 0.0);
+    // A directory without per-sequence counts, and a slack they were not scored at.
+    let o = liquids(
+        &["compare", a.to_str().unwrap(), d.path().to_str().unwrap()],
+        None,
+    );
+    assert!(
+        !o.status.success() && stderr(&o).contains("sequences.json"),
+        "{}",
+        stderr(&o)
+    );
+    let o = liquids(
+        &[
+            "compare",
+            a.to_str().unwrap(),
+            b.to_str().unwrap(),
+            "--slack",
+            "3",
+        ],
+        None,
+    );
+    assert!(
+        !o.status.success() && stderr(&o).contains("slack 3"),
+        "{}",
+        stderr(&o)
+    );
+}
