@@ -110,9 +110,9 @@ fn kernels(positions: &[Vec3], h: f32, a: &Anisotropy) -> Vec<Kernel> {
             }
             let q = dist / reach;
             let w = 1.0 - q * q * q;
-            sw += w;
-            mean += w * d;
             let wd = w * d;
+            sw += w;
+            mean += wd;
             sxx += wd.x * d.x;
             syy += wd.y * d.y;
             szz += wd.z * d.z;
