@@ -101,7 +101,7 @@ impl ExperimentPreset {
     /// The names [`ExperimentPreset::named`] takes.
     pub const NAMES: [&'static str; 3] = ["quick", "standard", "paper"];
 
-    /// `quick` (minutes on 2 cores), `standard` (about an hour and a half on 2 cores) or
+    /// `quick` (minutes on 2 cores), `standard` (about two hours on 2 cores) or
     /// `paper` (the paper's schedule, for a GPU cluster).
     pub fn named(name: &str) -> Result<ExperimentPreset> {
         let bad = || Error::File {
@@ -151,9 +151,9 @@ impl ExperimentPreset {
                 lr_schedule: LrSchedule::Constant,
                 augment: Augment::default(),
             }),
-            // Sized for one 2-core machine (about an hour and a half, 97 min measured, build
-            // apart), spent where the diagnoses say it pays (docs/results/diagnosis-quick/,
-            // diagnosis-standard/, BENCHMARKS.md):
+            // Sized for one 2-core machine (about two hours, build apart), spent where the
+            // diagnoses say it pays (docs/results/diagnosis-quick/, diagnosis-standard/,
+            // BENCHMARKS.md):
             // - the data: 36 simulations, 144 sequences (the networks over-fit 6 training
             //   simulations: training F1 0.9, held-out 0.3-0.4; 12 instead of 6 moved E1's
             //   CNN most, 0.418 -> 0.729 on the water before surface tension; on the glassy
@@ -182,9 +182,11 @@ impl ExperimentPreset {
             //   chunks of 12: trained as they are tested, from frame 0 fed back their own
             //   output. Unrolled 12 after the truth they learnt to lean on it and at test,
             //   from zeros, stayed unsure (best threshold 0.03, recall at 0.5 0.18): 0.400 ->
-            //   0.430, best threshold 0.24. 160 of them (the frames of 1,200 items of 12): at
-            //   80 they under-fit (training subset loss 0.080 against the CNN's 0.067), and
-            //   160 gave 0.501 against 0.470 (paired interval +0.007 .. +0.056).
+            //   0.430, best threshold 0.24. 320 of them (the frames of 2,400 items of 12): at
+            //   80 they under-fit (training subset loss 0.080 against the CNN's 0.067); 160
+            //   gave 0.501 against 0.470 (paired interval +0.007 .. +0.056), still below the
+            //   CNN, and 320 gave 0.602 (+0.063 .. +0.133 over 160, +0.041 .. +0.111 over
+            //   the CNN).
             "standard" => Ok(ExperimentPreset {
                 name: "standard".into(),
                 dataset: DatasetConfig::preset("standard").map_err(|_| bad())?,
@@ -197,7 +199,7 @@ impl ExperimentPreset {
                 window: 8,
                 unroll: [90, 12],
                 bptt: Some(12),
-                detection_lstm_iterations: Some(160),
+                detection_lstm_iterations: Some(320),
                 eval_every: Some(100),
                 lstm_batch: 1,
                 lr: 1e-3,
@@ -859,9 +861,9 @@ mod tests {
         let cfg = |e, task| p.train_config(e, ModelKind::Lstm, task, d, o);
         for e in [Experiment::E1, Experiment::E2] {
             let c = cfg(e, Task::Detection);
-            assert_eq!((c.unroll, c.bptt, c.iterations), (frames, 12, 160), "{e}");
-            // The frames of 1,200 items of 12.
-            assert_eq!(c.iterations * c.unroll, 1200 * 12);
+            assert_eq!((c.unroll, c.bptt, c.iterations), (frames, 12, 320), "{e}");
+            // The frames of 2,400 items of 12.
+            assert_eq!(c.iterations * c.unroll, 2400 * 12);
         }
         let c = cfg(Experiment::E3, Task::Tracking);
         assert_eq!((c.unroll, c.bptt, c.iterations), (12, 12, 300));
