@@ -186,7 +186,9 @@ impl ExperimentPreset {
             //   80 they under-fit (training subset loss 0.080 against the CNN's 0.067); 160
             //   gave 0.501 against 0.470 (paired interval +0.007 .. +0.056), still below the
             //   CNN, and 320 gave 0.602 (+0.063 .. +0.133 over 160, +0.041 .. +0.111 over
-            //   the CNN).
+            //   the CNN) on an AVX-512 Xeon; on an AVX2 EPYC the whole run gave 0.396, its
+            //   CNN 0.440 (0.521 there), inside training's seed-to-seed spread
+            //   (docs/results/standard/README.md).
             "standard" => Ok(ExperimentPreset {
                 name: "standard".into(),
                 dataset: DatasetConfig::preset("standard").map_err(|_| bad())?,
