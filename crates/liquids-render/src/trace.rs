@@ -118,6 +118,30 @@ impl Instance {
         )
     }
 
+    /// A direction of the mesh's frame in the world (the liquid's mesh is in the world
+    /// already: no rotation).
+    fn world_vector(&self, v: Vec3) -> Vec3 {
+        if self.identity {
+            v
+        } else {
+            self.pose.apply_vector(v)
+        }
+    }
+
+    /// Where the ray enters the instance's world box at or after `t_min` (`inv` is
+    /// `safe_recip(dir)`), or `None` where it misses the box.
+    fn entry(&self, origin: Vec3, inv: Vec3, t_min: f32) -> Option<f32> {
+        let t0 = (self.min - origin) * inv;
+        let t1 = (self.max - origin) * inv;
+        let near = t0.min(t1).max_element().max(t_min);
+        (near <= t0.max(t1).min_element()).then_some(near)
+    }
+
+    /// The tree's nearest hit, the box test left to the caller ([`Instance::entry`]).
+    fn bvh_closest(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
+        self.bvh.closest(&self.local(ray), t_max)
+    }
+
     /// Nearest hit (distance in world units: poses are rigid).
     pub fn closest(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
         if !self.may_hit(ray, t_max) {
@@ -233,6 +257,13 @@ pub const REFLECTIVITY_NORMAL: f32 = 0.2;
 
 /// Branches whose weight falls below this are not traced (half an 8-bit step).
 const MIN_WEIGHT: f32 = 1.0 / 512.0;
+
+/// The default [`World::branch_cut`]: a branch carrying less than 1/64 of a pixel's light
+/// stops meeting the liquid. Measured on issue 14's pour (`sw-down-near`, frames 110-130, 400x300
+/// at 4 spp) against no cut: colours at most 6 levels off (of 255), 9 of 2.5 million pixels
+/// more than 2 off, mean 0.007 levels, for 0.93x-0.96x the CPU time. (0.02 and 0.1: up to 8 and
+/// 12 levels, 421 and 22,096 pixels more than 2 off.)
+pub const DEFAULT_BRANCH_CUT: f32 = 1.0 / 64.0;
 /// Offset of secondary ray origins off a surface (m).
 const EPS: f32 = 2e-5;
 
@@ -251,6 +282,12 @@ pub struct World {
     pub optics: LiquidOptics,
     /// Largest number of liquid interfaces a path crosses or reflects from.
     pub max_depth: u32,
+    /// Weight (share of the pixel's light, 0 to 1) below which a branch of a liquid path's
+    /// tree stops meeting the liquid: it is traced on to the containers, table and room as a
+    /// path past `max_depth` is. The branch budget of a liquid's many interfaces: each
+    /// interface splits a path in two, and the faint branches (internal reflections of a
+    /// few per cent) are most of the rays but little of the light. 0 traces every branch.
+    pub branch_cut: f32,
     /// Strength of the ambient light from the panorama.
     pub ambient: f32,
 }
@@ -262,12 +299,72 @@ struct SurfaceHit<'a> {
 }
 
 impl World {
+    /// The nearest surface along `ray`, the liquid's only `with_liquid`.
+    ///
+    /// The instances are searched in the order the ray enters their boxes, so the nearest
+    /// surface is usually found first and bounds the other searches (a ray inside the liquid
+    /// no longer walks the bowl's tree to its far wall first), and the search stops at the
+    /// first box entered beyond the nearest hit. The hit is the one a search of the instances
+    /// in their own order finds, ties included: of equal `t` the earlier instance wins.
     fn nearest(&self, ray: &Ray, with_liquid: bool) -> Option<SurfaceHit<'_>> {
-        let mut best: Option<SurfaceHit> = None;
-        for inst in &self.instances {
-            if !with_liquid && inst.object == Object::Liquid {
+        const MAX_SORTED: usize = 8;
+        let wanted = |inst: &Instance| with_liquid || inst.object != Object::Liquid;
+        if self.instances.len() > MAX_SORTED {
+            return self.nearest_in_order(ray, wanted);
+        }
+        let inv = safe_recip(ray.dir);
+        let mut order = [(0.0f32, 0usize); MAX_SORTED];
+        let mut n = 0;
+        for (k, inst) in self.instances.iter().enumerate() {
+            if !wanted(inst) {
                 continue;
             }
+            if let Some(t) = inst.entry(ray.origin, inv, ray.t_min) {
+                // Insertion sort, stable: of equal entries the earlier instance first.
+                let mut j = n;
+                while j > 0 && order[j - 1].0 > t {
+                    order[j] = order[j - 1];
+                    j -= 1;
+                }
+                order[j] = (t, k);
+                n += 1;
+            }
+        }
+        let mut best: Option<(SurfaceHit, usize)> = None;
+        for &(t_enter, k) in &order[..n] {
+            let (t_best, k_best) = best
+                .as_ref()
+                .map_or((f32::INFINITY, usize::MAX), |b| (b.0.t, b.1));
+            if t_enter > t_best {
+                break;
+            }
+            // `closest` returns only `t < t_max`; an earlier instance must also win a tie.
+            let t_max = if k < k_best { t_best.next_up() } else { t_best };
+            let inst = &self.instances[k];
+            if let Some(hit) = inst.bvh_closest(ray, t_max) {
+                if hit.t < t_best || (hit.t == t_best && k < k_best) {
+                    best = Some((
+                        SurfaceHit {
+                            t: hit.t,
+                            inst,
+                            hit,
+                        },
+                        k,
+                    ));
+                }
+            }
+        }
+        best.map(|b| b.0)
+    }
+
+    /// [`World::nearest`] searching the instances in their own order.
+    fn nearest_in_order(
+        &self,
+        ray: &Ray,
+        wanted: impl Fn(&Instance) -> bool,
+    ) -> Option<SurfaceHit<'_>> {
+        let mut best: Option<SurfaceHit> = None;
+        for inst in self.instances.iter().filter(|i| wanted(i)) {
             let t_max = best.as_ref().map_or(f32::INFINITY, |b| b.t);
             if let Some(hit) = inst.closest(ray, t_max) {
                 best = Some(SurfaceHit {
@@ -293,7 +390,7 @@ impl World {
     }
 
     fn trace(&self, ray: &Ray, depth: u32, weight: f32) -> Vec3 {
-        let with_liquid = depth < self.max_depth;
+        let with_liquid = depth < self.max_depth && weight >= self.branch_cut;
         let Some(sh) = self.nearest(ray, with_liquid) else {
             return self
                 .background(ray, f32::INFINITY)
@@ -304,8 +401,8 @@ impl World {
         }
         let inst = sh.inst;
         let p = ray.at(sh.t);
-        let ns = inst.pose.apply_vector(inst.bvh.shading_normal(&sh.hit));
-        let ng = inst.pose.apply_vector(inst.bvh.geometric_normal(&sh.hit));
+        let ns = inst.world_vector(inst.bvh.shading_normal(&sh.hit));
+        let ng = inst.world_vector(inst.bvh.geometric_normal(&sh.hit));
         match inst.texture {
             Some(tex) => self.shade_opaque(ray, p, ns, ng, inst, &tex),
             None => self.shade_liquid(ray, p, ns, ng, depth, weight),
@@ -521,4 +618,102 @@ pub fn render_labels(world: &World, camera: &Camera) -> (Vec<[u8; 4]>, Vec<u16>)
             }
         });
     (labels, depth)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use liquids_scene::{Container, ContainerKind, TriMesh};
+
+    fn bvh(m: &TriMesh) -> Arc<Bvh> {
+        Arc::new(Bvh::build(&m.positions, &m.normals, &m.triangles))
+    }
+
+    /// A tilted cup, a bowl, a table slab and a ball of liquid in the bowl, each in its own
+    /// tree, and random rays among them, many starting inside the liquid or on the bowl.
+    #[test]
+    fn the_nearest_surface_is_the_one_a_search_in_instance_order_finds() {
+        let cup = Container::new(ContainerKind::Cup).mesh(48);
+        let bowl = Container::new(ContainerKind::Bowl).mesh(48);
+        let mut pts = Vec::new();
+        for i in -5i32..=5 {
+            for j in -5i32..=5 {
+                for k in 0..5 {
+                    let p = Vec3::new(i as f32, j as f32, k as f32) * 0.004 + Vec3::Z * 0.01;
+                    if p.x * p.x + p.y * p.y < 0.02 * 0.02 {
+                        pts.push(p);
+                    }
+                }
+            }
+        }
+        let liquid =
+            crate::surface::reconstruct(&pts, 0.004, &crate::SurfaceConfig::default()).unwrap();
+        let table = liquids_scene::Table::default().mesh();
+        let tilt = Pose {
+            rotation: glam::Quat::from_rotation_y(1.1),
+            translation: Vec3::new(0.06, 0.0, 0.08),
+        };
+        let env = Arc::new(Environment::from_image(Image {
+            width: 2,
+            height: 2,
+            pixels: vec![Vec3::splat(0.5); 4],
+        }));
+        let w = World {
+            instances: vec![
+                Instance::new(Object::Cup, bvh(&cup), tilt, None),
+                Instance::new(Object::Bowl, bvh(&bowl), Pose::IDENTITY, None),
+                Instance::new(Object::Table, bvh(&table), Pose::IDENTITY, None),
+                Instance::new(Object::Liquid, bvh(&liquid), Pose::IDENTITY, None),
+            ],
+            plane: None,
+            env,
+            lights: default_lights(),
+            optics: LiquidOptics {
+                ior: 1.33,
+                reflectivity: REFLECTIVITY_NORMAL,
+            },
+            max_depth: 8,
+            branch_cut: 0.0,
+            ambient: 0.5,
+        };
+        let mut s = 7u64;
+        let mut r = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        };
+        let (mut hits, mut liquid_hits) = (0, 0);
+        for n in 0..20_000 {
+            // Half from around the scene, half from in and around the liquid.
+            let origin = if n % 2 == 0 {
+                Vec3::new(r() * 0.12, r() * 0.12, 0.06 + r() * 0.07)
+            } else {
+                Vec3::new(r() * 0.025, r() * 0.025, 0.02 + r() * 0.015)
+            };
+            let dir = Vec3::new(r(), r(), r()).normalize_or(Vec3::Z);
+            let ray = Ray {
+                origin,
+                dir,
+                t_min: 0.0,
+            };
+            for with_liquid in [true, false] {
+                let wanted = |i: &Instance| with_liquid || i.object != Object::Liquid;
+                let a = w.nearest(&ray, with_liquid);
+                let b = w.nearest_in_order(&ray, wanted);
+                match (a, b) {
+                    (Some(a), Some(b)) => {
+                        assert_eq!(a.t.to_bits(), b.t.to_bits());
+                        assert_eq!(a.hit, b.hit);
+                        assert_eq!(a.inst.object, b.inst.object);
+                        hits += 1;
+                        liquid_hits += usize::from(a.inst.object == Object::Liquid);
+                    }
+                    (None, None) => {}
+                    (a, b) => panic!("{:?} against {:?}", a.map(|h| h.t), b.map(|h| h.t)),
+                }
+            }
+        }
+        assert!(hits > 10_000 && liquid_hits > 2_000, "{hits} {liquid_hits}");
+    }
 }

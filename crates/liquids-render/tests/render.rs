@@ -40,6 +40,7 @@ fn world(instances: Vec<Instance>, env: Arc<Environment>, ior: f32) -> World {
             reflectivity: 0.2,
         },
         max_depth: 8,
+        branch_cut: 0.0,
         ambient: 0.6,
     }
 }
@@ -357,6 +358,18 @@ fn cup_with_liquid() -> (TriMesh, TriMesh) {
     (cup.mesh(64), liquid)
 }
 
+/// The upright cup and its liquid of [`cup_with_liquid`] in `env`, water's index.
+fn cup_world(cup: &TriMesh, liquid: &TriMesh, env: Arc<Environment>) -> World {
+    world(
+        vec![
+            Instance::new(Object::Cup, bvh(cup), Pose::IDENTITY, Some(CUP_TEXTURES[0])),
+            Instance::new(Object::Liquid, bvh(liquid), Pose::IDENTITY, None),
+        ],
+        env,
+        1.33,
+    )
+}
+
 #[test]
 fn liquid_inside_the_cup_seen_from_the_side_is_labelled_hidden() {
     let (cup, liquid) = cup_with_liquid();
@@ -367,19 +380,7 @@ fn liquid_inside_the_cup_seen_from_the_side_is_labelled_hidden() {
         200,
         150,
     );
-    let w = world(
-        vec![
-            Instance::new(
-                Object::Cup,
-                bvh(&cup),
-                Pose::IDENTITY,
-                Some(CUP_TEXTURES[0]),
-            ),
-            Instance::new(Object::Liquid, bvh(&liquid), Pose::IDENTITY, None),
-        ],
-        plain_env(Vec3::ZERO),
-        1.33,
-    );
+    let w = cup_world(&cup, &liquid, plain_env(Vec3::ZERO));
     let (labels, _) = render_labels(&w, &cam);
     let hidden = labels
         .iter()
@@ -400,6 +401,58 @@ fn liquid_inside_the_cup_seen_from_the_side_is_labelled_hidden() {
     );
     let (labels, _) = render_labels(&w, &top);
     assert!(labels.iter().filter(|l| l[3] == 255).count() > 500);
+}
+
+#[test]
+fn the_branch_cut_trades_faint_branches_for_little_change_in_the_picture() {
+    // The cup of liquid seen from above in a room with structure: every branch traced (cut
+    // 0) against the default cut. The faint internal reflections then no longer meet the
+    // liquid; the picture moves by a few levels at most, and never where there is no liquid.
+    let (cup, liquid) = cup_with_liquid();
+    let cam = Camera::look_at(
+        Vec3::new(0.0, -0.15, 0.25),
+        Vec3::new(0.0, 0.0, 0.03),
+        30.0,
+        160,
+        120,
+    );
+    let env = striped_env();
+    let mut w = cup_world(&cup, &liquid, env);
+    let samples = sample_pattern(4);
+    w.branch_cut = 0.0;
+    let all = render_rgb(&w, &cam, &samples);
+    w.branch_cut = liquids_render::trace::DEFAULT_BRANCH_CUT;
+    let cut = render_rgb(&w, &cam, &samples);
+    let (labels, _) = render_labels(&w, &cam);
+    let (width, height) = (160usize, 120usize);
+    // Liquid at the pixel centre or at a neighbour's (the 4 samples reach past the centre).
+    let near_liquid = |i: usize| {
+        let (x, y) = ((i % width) as i64, (i / width) as i64);
+        (-1..=1).any(|dy| {
+            (-1..=1).any(|dx| {
+                let (u, v) = (x + dx, y + dy);
+                (0..width as i64).contains(&u)
+                    && (0..height as i64).contains(&v)
+                    && labels[v as usize * width + u as usize][2] == 255
+            })
+        })
+    };
+    let mut changed = 0;
+    for (i, (a, b)) in all.iter().zip(&cut).enumerate() {
+        let d = (0..3).map(|c| a[c].abs_diff(b[c])).max().unwrap_or(0);
+        assert!(d <= 8, "pixel {i}: {a:?} against {b:?}");
+        if d > 0 {
+            changed += 1;
+            assert!(near_liquid(i), "pixel {i} without liquid changed");
+        }
+    }
+    // The cut does act: some liquid pixels change.
+    assert!(changed > 0);
+    // A cut at nearly 1 stops the reflections and everything past the first interface from
+    // meeting the liquid again: a different picture, but still the liquid's (refracted) one.
+    w.branch_cut = 0.999;
+    let coarse = render_rgb(&w, &cam, &samples);
+    assert_ne!(coarse, all);
 }
 
 #[test]
@@ -606,6 +659,16 @@ fn a_sequence_is_complete_deterministic_resumable_and_refuses_bad_input() {
         let e = render_sequence(&sim, &dir.path().join("x3"), &bad, &mut |_, _| {}).unwrap_err();
         assert!(!format!("{e}").is_empty());
     }
+    for cut in [-0.1, 1.0, f32::NAN, f32::INFINITY] {
+        let bad = RenderConfig {
+            branch_cut: cut,
+            ..cfg.clone()
+        };
+        let e = render_sequence(&sim, &dir.path().join("x3"), &bad, &mut |_, _| {})
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("branch_cut"), "{cut}: {e}");
+    }
     let bad_env = RenderConfig {
         env: liquids_render::Source::Path(dir.path().join("sim/sim.json")),
         ..cfg.clone()
@@ -778,6 +841,27 @@ fn marker_env(az: f32, el: f32) -> Arc<Environment> {
             let d = dir_deg(360.0 * (0.5 - u), 180.0 * (0.5 - v));
             let on = d.dot(marker) > 1.5f32.to_radians().cos();
             pixels.push(if on { Vec3::ONE } else { Vec3::splat(0.2) });
+        }
+    }
+    Arc::new(Environment::from_image(Image {
+        width: w,
+        height: h,
+        pixels,
+    }))
+}
+
+/// A room of stripes: bands of azimuth 20 degrees wide, alternately dark and light, brighter
+/// upward, so reflections and refractions show where they come from.
+fn striped_env() -> Arc<Environment> {
+    let (w, h) = (512u32, 256u32);
+    let mut pixels = Vec::with_capacity((w * h) as usize);
+    for j in 0..h {
+        for i in 0..w {
+            let band = (i * 18 / w) % 2 == 0;
+            let up = 1.0 - j as f32 / h as f32;
+            pixels.push(
+                Vec3::new(0.3, 0.5, 0.7) * up + if band { Vec3::splat(0.25) } else { Vec3::ZERO },
+            );
         }
     }
     Arc::new(Environment::from_image(Image {

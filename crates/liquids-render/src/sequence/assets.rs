@@ -27,6 +27,7 @@ pub struct SceneAssets {
     pub(super) env: Arc<Environment>,
     optics: LiquidOptics,
     max_depth: u32,
+    branch_cut: f32,
 }
 
 fn bvh_of(m: &liquids_scene::TriMesh) -> Arc<Bvh> {
@@ -50,6 +51,7 @@ impl SceneAssets {
                 reflectivity: cfg.reflectivity,
             },
             max_depth: cfg.max_depth,
+            branch_cut: cfg.branch_cut,
         })
     }
 
@@ -96,6 +98,7 @@ impl SceneAssets {
             lights: default_lights(),
             optics: self.optics,
             max_depth: self.max_depth,
+            branch_cut: self.branch_cut,
             ambient: 0.5,
         }
     }

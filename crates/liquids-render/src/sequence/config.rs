@@ -48,6 +48,12 @@ pub struct RenderConfig {
     pub spp: u32,
     /// Largest number of liquid interfaces a path meets.
     pub max_depth: u32,
+    /// Share of a pixel's light (0 to 1) below which a branch of a liquid path stops meeting
+    /// the liquid and is traced on as past `max_depth` ([`trace::World::branch_cut`];
+    /// [`trace::DEFAULT_BRANCH_CUT`] by default). A `meta.json` written before the field
+    /// existed reads as 0, which is what those sequences were rendered with.
+    #[serde(default)]
+    pub branch_cut: f32,
     /// Segments around the axis of the container meshes.
     pub mesh_segments: usize,
     /// Liquid surface reconstruction.
@@ -80,6 +86,7 @@ impl Default for RenderConfig {
             frames: None,
             spp: 4,
             max_depth: 8,
+            branch_cut: trace::DEFAULT_BRANCH_CUT,
             mesh_segments: 96,
             surface: SurfaceConfig::default(),
             thermal: None,
@@ -184,6 +191,13 @@ impl RenderConfig {
                 "must be 1..=64".into(),
             );
         }
+        if !(self.branch_cut.is_finite() && (0.0..1.0).contains(&self.branch_cut)) {
+            return bad(
+                "branch_cut",
+                self.branch_cut.to_string(),
+                "must be in [0, 1)".into(),
+            );
+        }
         if !(8..=4096).contains(&self.mesh_segments) {
             return bad(
                 "mesh_segments",
@@ -226,5 +240,27 @@ impl RenderConfig {
             exposure_ev: self.env_exposure_ev,
             any_aspect: self.env_any_aspect,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_config_written_before_the_branch_cut_reads_as_no_cut() {
+        let cfg = RenderConfig::default();
+        assert_eq!(cfg.branch_cut, trace::DEFAULT_BRANCH_CUT);
+        let mut json = serde_json::to_value(&cfg).unwrap();
+        json.as_object_mut().unwrap().remove("branch_cut");
+        let old: RenderConfig = serde_json::from_value(json).unwrap();
+        assert_eq!(old.branch_cut, 0.0);
+        assert_eq!(
+            RenderConfig {
+                branch_cut: cfg.branch_cut,
+                ..old
+            },
+            cfg
+        );
     }
 }

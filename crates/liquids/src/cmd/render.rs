@@ -66,6 +66,10 @@ pub struct Args {
     /// Largest number of liquid interfaces a path meets.
     #[arg(long, default_value_t = 8)]
     max_depth: u32,
+    /// Share of a pixel's light (0 to 1) below which a branch of a liquid path stops meeting
+    /// the liquid (traced on as past --max-depth); 0 traces every branch.
+    #[arg(long, default_value_t = liquids_render::trace::DEFAULT_BRANCH_CUT)]
+    branch_cut: f32,
     /// The liquid surface's kernels: anisotropic (stretched along streams and sheets, Yu &
     /// Turk 2013) or isotropic (round).
     #[arg(long, default_value = "anisotropic", value_parser = crate::names::names(&Kernels::ALL, Kernels::name))]
@@ -130,6 +134,7 @@ fn config(a: &Args) -> Result<RenderConfig> {
         frames,
         spp: a.spp,
         max_depth: a.max_depth,
+        branch_cut: a.branch_cut,
         surface: liquids_render::SurfaceConfig {
             kernels: a.kernels,
             ..Default::default()
