@@ -19,8 +19,9 @@
 //!    weighted mean within the support alone: over twice it the step would pull the surface
 //!    in by more than a spacing (a ball of particles lost 40 % of its volume);
 //! 4. the field `phi(x) = sum_j V_j W_j(x - x_j)`, with `V_j` the particle's volume from its
-//!    number density (as splashsurf), sampled on a dense grid and polygonised at `iso` by
-//!    splashsurf's marching cubes.
+//!    number density (as splashsurf), sampled on one lattice, filled and polygonised at `iso`
+//!    by splashsurf's marching cubes cluster by cluster, each in the dense box of its kernels
+//!    ([`reconstruct`]).
 //!
 //! Yu & Turk scale the axes by a constant `k_s` (1400, in their units) instead of to a unit
 //! product; normalising the product keeps each particle's contribution to the field's
@@ -161,19 +162,20 @@ fn kernels(positions: &[Vec3], h: f32, a: &Anisotropy) -> Vec<Kernel> {
     let w0 = sigma(h);
     Neighbors::map_neighborhoods(positions, reach, |i, list| {
         let x = positions[i];
-        // Number density (the particle included) -> volume, as splashsurf.
-        // The weighted means over the support (for the smoothed centre) and over twice it
-        // (for the covariance), and the covariance's second moments, in one pass over the
-        // offsets `d = p - x` (the particle itself adds weight 1 at d = 0): the covariance
-        // about the mean is `S / sw - m m^T`, `m` the mean offset. Offsets are a few
-        // spacings, so the subtraction loses nothing that matters in f32; one pass instead
-        // of a second over the 270 neighbours of a bulk particle was a third of the kernels'
-        // time (measured with `perf` on a render).
-        let s = moments(x, list, h, reach);
-        let density = w0 * s.density;
-        let (sn, near) = (s.sn, s.near);
-        let (sw, mean) = (s.sw, s.mean);
-        let [sxx, syy, szz, sxy, sxz, syz] = s.second;
+        // Number density (the particle included) -> volume, as splashsurf. The covariance
+        // about the mean is `S / sw - m m^T`, `m` the mean offset: offsets are a few
+        // spacings, so the subtraction loses nothing that matters in f32, and one pass
+        // instead of a second over the 270 neighbours of a bulk particle was a third of the
+        // kernels' time (measured with `perf` on a render).
+        let Moments {
+            density,
+            sn,
+            near,
+            sw,
+            mean,
+            second: [sxx, syy, szz, sxy, sxz, syz],
+        } = moments(x, list, h, reach);
+        let density = w0 * density;
         let m = mean / sw;
         let centre = x + a.smoothing * (near / sn);
         let round = Mat3::IDENTITY / h;

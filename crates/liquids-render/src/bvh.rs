@@ -632,9 +632,20 @@ pub(crate) fn ray_meets_box(
     t_min: f32,
     t_max: f32,
 ) -> bool {
+    let (near, far) = ray_box_span(o, inv, min, max, t_min);
+    near <= far.min(t_max)
+}
+
+/// The distances at which the ray from `o` (`inv` from [`safe_recip`]) enters the box
+/// `[min, max]`, at or after `t_min`, and leaves it; it meets the box where `near <= far`.
+#[inline(always)]
+pub(crate) fn ray_box_span(o: Vec3, inv: Vec3, min: Vec3, max: Vec3, t_min: f32) -> (f32, f32) {
     let t0 = (min - o) * inv;
     let t1 = (max - o) * inv;
-    t0.min(t1).max_element().max(t_min) <= t0.max(t1).min_element().min(t_max)
+    (
+        t0.min(t1).max_element().max(t_min),
+        t0.max(t1).min_element(),
+    )
 }
 
 /// The entry distances of the ray into a node's four child boxes within `(t_min, t_max)`,

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::background::environment::Environment;
 use crate::background::image::Image;
-use crate::bvh::{ray_meets_box, safe_recip, Bvh, Hit};
+use crate::bvh::{ray_box_span, ray_meets_box, safe_recip, Bvh, Hit};
 use crate::camera::Camera;
 use crate::labels::{Label, Visible};
 use crate::optics::{fresnel, reflect, refract};
@@ -131,10 +131,8 @@ impl Instance {
     /// Where the ray enters the instance's world box at or after `t_min` (`inv` is
     /// `safe_recip(dir)`), or `None` where it misses the box.
     fn entry(&self, origin: Vec3, inv: Vec3, t_min: f32) -> Option<f32> {
-        let t0 = (self.min - origin) * inv;
-        let t1 = (self.max - origin) * inv;
-        let near = t0.min(t1).max_element().max(t_min);
-        (near <= t0.max(t1).min_element()).then_some(near)
+        let (near, far) = ray_box_span(origin, inv, self.min, self.max, t_min);
+        (near <= far).then_some(near)
     }
 
     /// The tree's nearest hit, the box test left to the caller ([`Instance::entry`]).
@@ -147,7 +145,7 @@ impl Instance {
         if !self.may_hit(ray, t_max) {
             return None;
         }
-        self.bvh.closest(&self.local(ray), t_max)
+        self.bvh_closest(ray, t_max)
     }
 
     fn occluded(&self, ray: &Ray, t_max: f32) -> bool {
