@@ -9,7 +9,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use liquids_data::{generate, Augment, DatasetConfig, Experiment, Phase, Shard};
-use liquids_nets::training::{latest_checkpoint, train_observed, LrSchedule, Task, TrainConfig};
+use liquids_nets::training::{
+    latest_checkpoint, train_observed, LrSchedule, LstmStart, Task, TrainConfig,
+};
 use liquids_nets::ModelKind;
 use serde::{Deserialize, Serialize};
 
@@ -92,6 +94,11 @@ pub struct ExperimentPreset {
     /// The learning rate over each run (constant: the paper's).
     #[serde(default)]
     pub lr_schedule: LrSchedule,
+    /// How the LSTM-CNNs that start from a CNN (with the init chains: E1's, E2's, E3's) get
+    /// their LSTM and the layer after it: drawn at random (the paper's), or fitted to that
+    /// CNN's head so that they start as it does ([`liquids_nets::distil`]).
+    #[serde(default)]
+    pub lstm_start: LstmStart,
     /// Augmentation of every network's training items (off: the paper's).
     #[serde(default)]
     pub augment: Augment,
@@ -128,6 +135,7 @@ impl ExperimentPreset {
                 init_lr: None,
                 init_trunk_lr: None,
                 lr_schedule: LrSchedule::Constant,
+                lstm_start: LstmStart::Random,
                 augment: Augment::default(),
             }),
             "quick" => Ok(ExperimentPreset {
@@ -149,6 +157,7 @@ impl ExperimentPreset {
                 init_lr: None,
                 init_trunk_lr: None,
                 lr_schedule: LrSchedule::Constant,
+                lstm_start: LstmStart::Random,
                 augment: Augment::default(),
             }),
             // Sized for one 2-core machine (about two hours, build apart), spent where the
@@ -188,7 +197,11 @@ impl ExperimentPreset {
             //   CNN, and 320 gave 0.602 (+0.063 .. +0.133 over 160, +0.041 .. +0.111 over
             //   the CNN) on an AVX-512 Xeon; on an AVX2 EPYC the whole run gave 0.396, its
             //   CNN 0.440 (0.521 there), inside training's seed-to-seed spread
-            //   (docs/results/standard/README.md).
+            //   (docs/results/standard/README.md);
+            // - the LSTM-CNNs' LSTM starts at random: fitted to the CNN it starts from
+            //   (`lstm_start: distil`, 1 % of the CNN's spread left) it scored the same, 0.577
+            //   against 0.576 (paired interval -0.011 .. +0.011), on the dataset of the commit
+            //   that added it (BENCHMARKS.md, "What moved held-out F1").
             "standard" => Ok(ExperimentPreset {
                 name: "standard".into(),
                 dataset: DatasetConfig::preset("standard").map_err(|_| bad())?,
@@ -208,6 +221,7 @@ impl ExperimentPreset {
                 init_lr: None,
                 init_trunk_lr: Some(0.0),
                 lr_schedule: LrSchedule::Cosine,
+                lstm_start: LstmStart::Random,
                 augment: Augment {
                     flip: true,
                     colour: 0.2,
@@ -277,6 +291,9 @@ impl ExperimentPreset {
             }
             _ => None,
         };
+        if kind == ModelKind::Lstm && c.init.is_some() && e != Experiment::E4 {
+            c.lstm_start = self.lstm_start;
+        }
         // The networks that start from another's weights: at `init_lr`, their trunk at
         // `init_trunk_lr` of it.
         if c.init.is_some() {

@@ -71,6 +71,26 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         assert_eq!(c.lr_schedule, preset.lr_schedule, "{name}");
         assert_eq!(c.augment, preset.augment, "{name}");
     }
+    // The LSTM-CNNs that start from a CNN start fitted to it (`tiny` sets `lstm_start:
+    // distil`); E4, which starts from an LSTM-CNN, takes its weights as they are.
+    for (name, fitted) in [("e1-lstm", true), ("e3-lstm", true), ("e4-lstm", false)] {
+        let run = out.join("runs").join(name);
+        let c: liquids_nets::training::TrainConfig =
+            serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap())
+                .unwrap();
+        let start = run.join("start.json");
+        assert_eq!(start.exists(), fitted, "{name}");
+        assert_eq!(
+            c.lstm_start == liquids_nets::training::LstmStart::Distil,
+            fitted,
+            "{name}"
+        );
+        if fitted {
+            let r: liquids_nets::distil::DistilReport =
+                serde_json::from_str(&std::fs::read_to_string(start).unwrap()).unwrap();
+            assert!(r.residual < r.residual_random, "{name}: {r:?}");
+        }
+    }
     let report = std::fs::read_to_string(out.join("REPORT.md")).unwrap();
     assert!(
         report.contains("| e3 | lstm | tracking |") && report.contains("paper's findings"),

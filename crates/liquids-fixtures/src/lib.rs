@@ -66,7 +66,7 @@ pub fn dataset() -> DatasetConfig {
 
 /// The tiny experiment: [`dataset`] lengthened to 1 s of pour and 8 sequences of 8 frames at
 /// 40x32 (all with liquid), two views; 3 training iterations per network (4 for the CNNs),
-/// the init chain on, standard's cosine schedule and augmentation, scored on the held-out subset at iteration 2 and at the end.
+/// the init chain on, standard's cosine schedule and augmentation, the LSTM-CNNs' fitted start (`distil`), scored on the held-out subset at iteration 2 and at the end.
 pub fn experiment() -> ExperimentPreset {
     let mut d = dataset();
     d.sim_seconds = 1.0;
@@ -95,6 +95,7 @@ pub fn experiment() -> ExperimentPreset {
         init_lr: Some(5e-4),
         init_trunk_lr: Some(0.0),
         lr_schedule: liquids_nets::training::LrSchedule::Cosine,
+        lstm_start: liquids_nets::training::LstmStart::Distil,
         augment: liquids_data::Augment {
             flip: true,
             colour: 0.2,

@@ -8,6 +8,7 @@
 
 pub mod checkpoint;
 pub mod cpu;
+pub mod distil;
 pub mod fourier_conv;
 pub mod im2col;
 pub mod inference;

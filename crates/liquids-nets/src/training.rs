@@ -81,6 +81,10 @@ pub struct TrainConfig {
     /// layers learn; at 0 the trunk is frozen, and its backward pass is not computed.
     #[serde(default = "one", skip_serializing_if = "is_one")]
     pub trunk_lr: f64,
+    /// How an LSTM-CNN started from a CNN (`init`) gets the layers the CNN does not have:
+    /// drawn at random, or fitted to the CNN's head ([`crate::distil`]).
+    #[serde(default, skip_serializing_if = "LstmStart::is_random")]
+    pub lstm_start: LstmStart,
     /// Loss weights.
     pub loss: LossWeights,
     /// Augmentation of the training items (a mirror, a colour jitter; off: the paper's).
@@ -117,6 +121,29 @@ pub enum LrSchedule {
     /// Cosine decay from `lr` at the first iteration to 0 after the last: iteration `t`
     /// (from 0) uses `lr (1 + cos(pi t / T)) / 2`.
     Cosine,
+}
+
+/// How an LSTM-CNN started from a CNN gets its LSTM and the 1x1 layer after it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LstmStart {
+    /// Drawn at random (seeded); only the trunk and the deconvolution come from the CNN.
+    #[default]
+    Random,
+    /// Fitted to the CNN's two 1x1 layers on training frames, the recurrent paths closed:
+    /// the LSTM-CNN starts as a 20-unit approximation of its CNN ([`crate::distil`]).
+    Distil,
+}
+
+liquids_scene::cli_names!(LstmStart, "LSTM start", { Random => "random", Distil => "distil" });
+
+impl LstmStart {
+    /// Both.
+    pub const ALL: [LstmStart; 2] = [LstmStart::Random, LstmStart::Distil];
+
+    fn is_random(&self) -> bool {
+        *self == LstmStart::Random
+    }
 }
 
 liquids_scene::cli_names!(LrSchedule, "learning-rate schedule", { Constant => "constant", Cosine => "cosine" });
@@ -166,6 +193,7 @@ impl TrainConfig {
             lr: 1e-4,
             lr_schedule: LrSchedule::Constant,
             trunk_lr: 1.0,
+            lstm_start: LstmStart::Random,
             loss: LossWeights::default(),
             augment: Augment::default(),
             seed: 0,
@@ -204,6 +232,15 @@ impl TrainConfig {
         }
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return Err(Error::Config(format!("lr = {}: must be positive", self.lr)));
+        }
+        if self.lstm_start == LstmStart::Distil
+            && (self.net.kind != ModelKind::Lstm || self.init.is_none())
+        {
+            return Err(Error::Config(
+                "lstm_start = distil fits an LSTM-CNN to the CNN it starts from: it needs \
+                 model lstm and init (a CNN's run or weights)"
+                    .into(),
+            ));
         }
         if !(0.0..=1.0).contains(&self.trunk_lr) {
             return Err(Error::Config(format!(
@@ -393,6 +430,31 @@ fn items_for(cfg: &TrainConfig) -> Result<Items> {
     Ok(items)
 }
 
+/// About `budget` training frames for [`crate::distil`]: up to 64 items spread evenly over
+/// the training part, frames spread evenly over each.
+fn distil_frames(items: &Items, budget: usize) -> Result<Vec<Sample>> {
+    let Items::Runs(d) = items else {
+        return Err(Error::Config(
+            "--lstm-start distil is for the LSTM-CNN".into(),
+        ));
+    };
+    let n = d.len();
+    let picked = n.min(64);
+    let per = (budget / picked.max(1)).max(1);
+    let mut out = Vec::with_capacity(picked * per);
+    for k in 0..picked {
+        let mut item = d.get(k * n / picked)?;
+        let len = item.len();
+        let take: Vec<usize> = (0..per.min(len)).map(|j| j * len / per.min(len)).collect();
+        for (j, s) in item.drain(..).enumerate() {
+            if take.contains(&j) {
+                out.push(s);
+            }
+        }
+    }
+    Ok(out)
+}
+
 /// The item consumed at global position `p`: epoch `p / n` is a seeded permutation.
 fn item_at(p: u64, n: usize, seed: u64, cache: &mut Option<(u64, Vec<usize>)>) -> usize {
     let epoch = p / n as u64;
@@ -407,7 +469,7 @@ fn item_at(p: u64, n: usize, seed: u64, cache: &mut Option<(u64, Vec<usize>)>) -
         .map_or(0, |(_, perm)| perm[(p % n as u64) as usize])
 }
 
-fn stack_input(frames: &[&Sample], device: &Device) -> Tensor<4> {
+pub(crate) fn stack_input(frames: &[&Sample], device: &Device) -> Tensor<4> {
     let s = frames[0];
     let mut v = Vec::with_capacity(frames.len() * s.input.len());
     for f in frames {
@@ -798,6 +860,17 @@ pub fn train_observed(
         if let Some(init) = &cfg.init {
             let (w, file) = init_weights(init)?;
             net = init_from(net, &w, &file)?.0;
+            if cfg.lstm_start == LstmStart::Distil {
+                let frames = distil_frames(&items, crate::distil::FRAMES)?;
+                let (fitted, report) =
+                    crate::distil::lstm_from_cnn(net, &w, &frames, cfg.loss, cfg.seed, &device)
+                        .map_err(|e| match e {
+                            Error::Config(m) => Error::Config(format!("{}: {m}", file.display())),
+                            e => e,
+                        })?;
+                net = fitted;
+                write_json(&run.join("start.json"), &report)?;
+            }
         }
         (
             net,
@@ -1024,5 +1097,28 @@ mod tests {
         let mut c = TrainConfig::paper(ModelKind::Cnn, Task::Detection, "d".into(), Experiment::E1);
         c.trunk_lr = 1.5;
         assert!(c.validate().unwrap_err().to_string().contains("trunk_lr"));
+    }
+
+    #[test]
+    fn a_fitted_lstm_start_is_refused_without_an_lstm_started_from_a_cnn() {
+        let mut c = TrainConfig::paper(
+            ModelKind::Cnn,
+            Task::Detection,
+            PathBuf::from("d"),
+            Experiment::E1,
+        );
+        c.lstm_start = LstmStart::Distil;
+        c.init = Some(PathBuf::from("cnn"));
+        assert!(c.validate().unwrap_err().to_string().contains("lstm_start"));
+        c.net.kind = ModelKind::Lstm;
+        c.init = None;
+        assert!(c.validate().unwrap_err().to_string().contains("init"));
+        c.init = Some(PathBuf::from("cnn"));
+        assert!(c.validate().is_ok());
+        // Written only when it is not the default, so older configurations read the same.
+        let text = serde_json::to_string(&c).unwrap();
+        assert!(text.contains("\"lstm_start\":\"distil\""));
+        c.lstm_start = LstmStart::Random;
+        assert!(!serde_json::to_string(&c).unwrap().contains("lstm_start"));
     }
 }

@@ -518,15 +518,60 @@ impl Cluster {
             cell,
         )
         .map_err(|e| Error::Surface(format!("surface grid: {e}")))?;
+        lift_off_iso(&mut field, iso);
         let map: DensityMap<i64, f32> = field.into();
         splashsurf_lib::marching_cubes::triangulate_density_map(&grid, &map, iso)
             .map_err(|e| Error::Surface(format!("marching cubes: {e}")))
     }
 }
 
+/// Moves every value of `field` that is exactly `iso` to the next float above it.
+/// splashsurf's marching cubes (0.14) makes the edge vertices of a point that is not below
+/// `iso` (`v < iso` is false), but marks a cell corner as inside only when `v > iso`: a point
+/// exactly at `iso` gets edge vertices and an outside corner, its cell's case asks for a
+/// vertex that was never made, and the triangulation fails ("missing iso surface vertex").
+/// It happened at frame 147 of the standard dataset's `mug-fruit-bowl-60-partial` (one point
+/// of 1.06 million at exactly 0.6). The next float up is inside for both tests and moves the
+/// surface by less than a float's rounding.
+fn lift_off_iso(field: &mut [f32], iso: f32) {
+    for v in field.iter_mut().filter(|v| **v == iso) {
+        *v = iso.next_up();
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_grid_point_exactly_at_the_iso_value_still_triangulates() {
+        // 4^3 points, zero but for the cell from (1, 1, 1) to (2, 2, 2): its corner (1, 1, 1)
+        // exactly at the iso value, the opposite corner outside (0), the other six inside
+        // (1.0). The first corner's edges out of the cell cross the surface, its edges in
+        // the cell do not, so splashsurf marks it inside only in the cells outside this one.
+        let (n, iso) = (4usize, 0.6f32);
+        let mut field = vec![0f32; n * n * n];
+        let at = |x: usize, y: usize, z: usize| x * n * n + y * n + z;
+        for x in 1..3 {
+            for y in 1..3 {
+                for z in 1..3 {
+                    field[at(x, y, z)] = 1.0;
+                }
+            }
+        }
+        field[at(1, 1, 1)] = iso;
+        field[at(2, 2, 2)] = 0.0;
+        let grid = UniformGrid::<i64, f32>::new(&Vector3::zeros(), &[3, 3, 3], 0.1).unwrap();
+        let triangulate = |f: Vec<f32>| {
+            let map: DensityMap<i64, f32> = f.into();
+            splashsurf_lib::marching_cubes::triangulate_density_map(&grid, &map, iso)
+        };
+        // As splashsurf is given it, the point is both inside and outside.
+        assert!(triangulate(field.clone()).is_err());
+        lift_off_iso(&mut field, iso);
+        let mesh = triangulate(field).unwrap();
+        assert!(!mesh.triangles.is_empty());
+    }
 
     #[test]
     fn the_kernel_integrates_to_one_whatever_its_stretch() {

@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use liquids_data::Experiment;
 use liquids_eval::evaluation::HeldOutSubset;
-use liquids_nets::training::{train_observed, LrSchedule, Task, TrainConfig};
+use liquids_nets::training::{train_observed, LrSchedule, LstmStart, Task, TrainConfig};
 use liquids_nets::ModelKind;
 
 use crate::names::names;
@@ -60,6 +60,13 @@ pub struct Args {
     /// trunk it was started from with --init).
     #[arg(long, value_name = "F")]
     trunk_lr: Option<f64>,
+    /// How an LSTM-CNN started from a CNN with --init gets its LSTM and the 1x1 layer after
+    /// it: random (drawn, seeded; only the trunk and deconvolution come from the CNN) or
+    /// distil (fitted to the CNN's 1x1 layers on training frames, the recurrent paths
+    /// closed, so it starts as a 20-unit approximation of its CNN; RUN/start.json says how
+    /// close).
+    #[arg(long, value_parser = crate::names::names(&LstmStart::ALL, LstmStart::name))]
+    lstm_start: Option<LstmStart>,
     /// Mirror each training item left-right with probability 1/2 (input and labels together).
     #[arg(long)]
     flip: bool,
@@ -232,6 +239,9 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         if let Some(v) = a.trunk_lr {
             cfg.trunk_lr = v;
         }
+        if let Some(v) = a.lstm_start {
+            cfg.lstm_start = v;
+        }
         if let Some(w) = a.loss_weights {
             cfg.loss = w;
         }
@@ -251,6 +261,16 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         (out.clone(), s)
     };
     pb.finish_and_clear();
+    let start = run.join("start.json");
+    if let Ok(text) = std::fs::read_to_string(&start) {
+        let r: liquids_nets::distil::DistilReport =
+            serde_json::from_str(&text).with_context(|| format!("reading {}", start.display()))?;
+        println!(
+            "LSTM start fitted to the CNN on {} training frames ({:.1} s): residual {:.4} of \
+             the CNN's spread ({:.4} as drawn at random)",
+            r.frames, r.seconds, r.residual, r.residual_random
+        );
+    }
     println!(
         "{}: {} iterations, last loss {:.5}; latest checkpoint {}",
         run.display(),
