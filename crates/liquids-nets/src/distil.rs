@@ -20,10 +20,15 @@
 //!   per feature pixel, `Q = D D^T` with `D` the deconvolution's liquid-minus-background
 //!   kernels. Each feature pixel is weighted as the loss weights its liquid: the positive
 //!   weight where its 4x4 block of the frame holds liquid, the negative one elsewhere;
-//! - the weights on the fed-back output and on the hidden state start at 0, so the first
-//!   training steps open them from the CNN's function, not from noise.
+//! - the weights on the fed-back output and on the hidden state start at 0, so training
+//!   opens them from the CNN's function, not from noise.
 //!
-//! The fit is deterministic (a seeded pixel order, burn's CPU kernels) and takes seconds.
+//! The fit is deterministic (a seeded pixel order, burn's CPU kernels). On the standard E1
+//! CNN it took 45 s and left 0.96 % of the CNN's spread (228 % with the layers at random),
+//! and the untrained LSTM-CNN scored as its CNN (best F1 0.562 against 0.567); trained the
+//! preset's 320 iterations from there, the LSTM-CNN scored the same as from the
+//! random layers (best F1 0.577 against 0.576; BENCHMARKS.md), its loss rising at the first
+//! Adam steps at lr 1e-3, so the presets keep the random start.
 
 use std::time::Instant;
 
