@@ -69,9 +69,9 @@ pub struct DistilReport {
     pub steps: usize,
     /// The weighted logit-difference error of the LSTM's path as a fraction of the CNN's
     /// weighted variance around its mean (0: the CNN exactly; 1: no better than the mean),
-    /// with the layers drawn at random (before the fit) and fitted.
+    /// with the layers as drawn at random, before the fit.
     pub residual_random: f64,
-    /// The same after the fit.
+    /// The same fraction with the fitted layers.
     pub residual: f64,
     /// Seconds the fit took, frames' trunk features included.
     pub seconds: f64,
