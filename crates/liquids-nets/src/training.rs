@@ -24,7 +24,7 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::store::ModuleRecord;
 use burn::tensor::{Bytes, Device, Int, Tensor, TensorData};
 use liquids_data::reader::{
-    shuffled, Dataset, FrameDataset, Input, Loader, RunDataset, Sample, Target,
+    shuffled, Dataset, FrameDataset, Input, Loader, RunDataset, Sample, Seq, Target,
 };
 use liquids_data::{Augment, Experiment, Part};
 use serde::{Deserialize, Serialize};
@@ -85,6 +85,13 @@ pub struct TrainConfig {
     /// drawn at random, or fitted to the CNN's head ([`crate::distil`]).
     #[serde(default, skip_serializing_if = "LstmStart::is_random")]
     pub lstm_start: LstmStart,
+    /// Each training sequence rendered without liquid (a negative) is in the training part
+    /// this many times (1: once, the paper's). The networks' false alarms on pours without
+    /// liquid (the liquid they expect under a tilted container) are learnt from these few
+    /// sequences (a tenth of the part at the dataset's `negative_share` 0.1); repeating them
+    /// weights them as that many sequences without drawing new ones.
+    #[serde(default = "one_usize", skip_serializing_if = "is_one_usize")]
+    pub negative_repeat: usize,
     /// Loss weights.
     pub loss: LossWeights,
     /// Augmentation of the training items (a mirror, a colour jitter; off: the paper's).
@@ -105,6 +112,14 @@ pub struct TrainConfig {
 
 fn one() -> f64 {
     1.0
+}
+
+fn one_usize() -> usize {
+    1
+}
+
+fn is_one_usize(v: &usize) -> bool {
+    *v == 1
 }
 
 fn is_one(v: &f64) -> bool {
@@ -194,6 +209,7 @@ impl TrainConfig {
             lr_schedule: LrSchedule::Constant,
             trunk_lr: 1.0,
             lstm_start: LstmStart::Random,
+            negative_repeat: 1,
             loss: LossWeights::default(),
             augment: Augment::default(),
             seed: 0,
@@ -222,6 +238,7 @@ impl TrainConfig {
             ("unroll", self.unroll),
             ("bptt", self.bptt),
             ("checkpoint_every", self.checkpoint_every),
+            ("negative_repeat", self.negative_repeat),
         ] {
             if v == 0 {
                 return Err(Error::Config(format!("{name} must be at least 1")));
@@ -399,7 +416,7 @@ type Item = Vec<Sample>;
 
 fn items_for(cfg: &TrainConfig) -> Result<Items> {
     let ds = Dataset::open(&cfg.dataset)?;
-    let seqs = ds.split(cfg.split, Part::Train);
+    let seqs = with_negatives_repeated(ds.split(cfg.split, Part::Train), cfg.negative_repeat);
     if seqs.is_empty() {
         return Err(Error::Config(format!(
             "{} has no training sequences for {}",
@@ -428,6 +445,17 @@ fn items_for(cfg: &TrainConfig) -> Result<Items> {
         )));
     }
     Ok(items)
+}
+
+/// The training part with each negative sequence (no liquid rendered) `repeat` times, the
+/// copies after the part's own sequences, in its order (`repeat` 1: the part unchanged).
+fn with_negatives_repeated(seqs: Vec<&Seq>, repeat: usize) -> Vec<&Seq> {
+    let negatives: Vec<&Seq> = seqs.iter().copied().filter(|s| !s.liquid).collect();
+    let mut out = seqs;
+    for _ in 1..repeat {
+        out.extend(negatives.iter().copied());
+    }
+    out
 }
 
 /// About `budget` training frames for [`crate::distil`]: up to 64 items spread evenly over
@@ -992,6 +1020,46 @@ pub fn train_observed(
 mod tests {
     use super::*;
     use burn::tensor::s;
+
+    #[test]
+    fn repeated_negatives_follow_the_part_and_a_repeat_of_one_leaves_it_unchanged() {
+        let seq = |id: &str, liquid: bool| Seq {
+            id: id.into(),
+            frames: 0..1,
+            size: (1, 1),
+            liquid,
+            splits: Default::default(),
+        };
+        let part = [
+            seq("a", true),
+            seq("n1", false),
+            seq("b", true),
+            seq("n2", false),
+        ];
+        let ids = |r: usize| -> Vec<String> {
+            with_negatives_repeated(part.iter().collect(), r)
+                .iter()
+                .map(|s| s.id.clone())
+                .collect()
+        };
+        assert_eq!(ids(1), ["a", "n1", "b", "n2"]);
+        assert_eq!(ids(3), ["a", "n1", "b", "n2", "n1", "n2", "n1", "n2"]);
+        let mut c = TrainConfig::paper(
+            ModelKind::Lstm,
+            Task::Detection,
+            PathBuf::from("d"),
+            Experiment::E1,
+        );
+        c.negative_repeat = 0;
+        assert!(c.validate().is_err());
+        // Not written when 1, so the configs of runs before it read back the same.
+        c.negative_repeat = 1;
+        let text = serde_json::to_string(&c).unwrap();
+        assert!(!text.contains("negative_repeat"));
+        c.negative_repeat = 3;
+        let back: TrainConfig = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back.negative_repeat, 3);
+    }
 
     #[test]
     fn the_cosine_schedule_falls_from_lr_to_near_zero_and_constant_stays() {

@@ -67,6 +67,11 @@ pub struct Args {
     /// close).
     #[arg(long, value_parser = crate::names::names(&LstmStart::ALL, LstmStart::name))]
     lstm_start: Option<LstmStart>,
+    /// Each training sequence without liquid (a negative) is trained on N times as often
+    /// as it is in the split (1: once, the paper's): weights the pours the networks should
+    /// call empty.
+    #[arg(long, value_name = "N")]
+    negative_repeat: Option<usize>,
     /// Mirror each training item left-right with probability 1/2 (input and labels together).
     #[arg(long)]
     flip: bool,
@@ -241,6 +246,9 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         }
         if let Some(v) = a.lstm_start {
             cfg.lstm_start = v;
+        }
+        if let Some(v) = a.negative_repeat {
+            cfg.negative_repeat = v;
         }
         if let Some(w) = a.loss_weights {
             cfg.loss = w;
