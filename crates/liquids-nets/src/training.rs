@@ -90,7 +90,7 @@ pub struct TrainConfig {
     /// liquid (the liquid they expect under a tilted container) are learnt from these few
     /// sequences (a tenth of the part at the dataset's `negative_share` 0.1); repeating them
     /// weights them as that many sequences without drawing new ones.
-    #[serde(default = "one_usize", skip_serializing_if = "is_one_usize")]
+    #[serde(default = "one", skip_serializing_if = "is_one")]
     pub negative_repeat: usize,
     /// Loss weights.
     pub loss: LossWeights,
@@ -110,20 +110,13 @@ pub struct TrainConfig {
     pub eval_every: Option<usize>,
 }
 
-fn one() -> f64 {
-    1.0
+/// 1, the default of the fields that are left out of a config when they hold it.
+fn one<T: From<u8>>() -> T {
+    T::from(1)
 }
 
-fn one_usize() -> usize {
-    1
-}
-
-fn is_one_usize(v: &usize) -> bool {
-    *v == 1
-}
-
-fn is_one(v: &f64) -> bool {
-    *v == 1.0
+fn is_one<T: From<u8> + PartialEq>(v: &T) -> bool {
+    *v == T::from(1)
 }
 
 /// The learning rate over a run of `T` iterations.
@@ -1021,6 +1014,11 @@ mod tests {
     use super::*;
     use burn::tensor::s;
 
+    /// The paper's detection config of `kind` for E1, on a dataset path that is never opened.
+    fn detection_e1(kind: ModelKind) -> TrainConfig {
+        TrainConfig::paper(kind, Task::Detection, PathBuf::from("d"), Experiment::E1)
+    }
+
     #[test]
     fn repeated_negatives_follow_the_part_and_a_repeat_of_one_leaves_it_unchanged() {
         let seq = |id: &str, liquid: bool| Seq {
@@ -1044,12 +1042,7 @@ mod tests {
         };
         assert_eq!(ids(1), ["a", "n1", "b", "n2"]);
         assert_eq!(ids(3), ["a", "n1", "b", "n2", "n1", "n2", "n1", "n2"]);
-        let mut c = TrainConfig::paper(
-            ModelKind::Lstm,
-            Task::Detection,
-            PathBuf::from("d"),
-            Experiment::E1,
-        );
+        let mut c = detection_e1(ModelKind::Lstm);
         c.negative_repeat = 0;
         assert!(c.validate().is_err());
         // Not written when 1, so the configs of runs before it read back the same.
@@ -1063,12 +1056,7 @@ mod tests {
 
     #[test]
     fn the_cosine_schedule_falls_from_lr_to_near_zero_and_constant_stays() {
-        let mut c = TrainConfig::paper(
-            ModelKind::Cnn,
-            Task::Detection,
-            PathBuf::from("d"),
-            Experiment::E1,
-        );
+        let mut c = detection_e1(ModelKind::Cnn);
         c.iterations = 100;
         c.lr = 1e-3;
         assert_eq!(c.lr_at(0), 1e-3);
@@ -1169,12 +1157,7 @@ mod tests {
 
     #[test]
     fn a_fitted_lstm_start_is_refused_without_an_lstm_started_from_a_cnn() {
-        let mut c = TrainConfig::paper(
-            ModelKind::Cnn,
-            Task::Detection,
-            PathBuf::from("d"),
-            Experiment::E1,
-        );
+        let mut c = detection_e1(ModelKind::Cnn);
         c.lstm_start = LstmStart::Distil;
         c.init = Some(PathBuf::from("cnn"));
         assert!(c.validate().unwrap_err().to_string().contains("lstm_start"));
