@@ -1,7 +1,10 @@
 //! The paper's four experiments end to end: the dataset, each network's training (the paper's
 //! schedule scaled by a preset), evaluation on the test split, and `REPORT.md`. Every stage
 //! leaves its output in `DIR/` and is skipped when rerun, so a crashed run resumes from the
-//! last finished stage (a training stage resumes from its last checkpoint).
+//! last finished stage (a training stage resumes from its last checkpoint). A stage is kept
+//! only while it is what the preset asks for: a run whose recorded configuration differs from
+//! the preset's in more than its iteration count (which a rerun lengthens), or whose starting
+//! weights were trained again, is trained anew, and so is everything downstream of it.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -10,7 +13,7 @@ use std::time::Instant;
 
 use liquids_data::{generate, Augment, DatasetConfig, Experiment, Phase, Shard};
 use liquids_nets::training::{
-    latest_checkpoint, train_observed, LrSchedule, LstmStart, Task, TrainConfig,
+    latest_checkpoint, read_config, train_observed, LrSchedule, LstmStart, Task, TrainConfig,
 };
 use liquids_nets::ModelKind;
 use serde::{Deserialize, Serialize};
@@ -481,11 +484,18 @@ pub fn run(
     let device = device.clone();
     let mut rows = Vec::new();
     let mut figures = Vec::new();
+    // The stages trained (from scratch or on from a checkpoint) in this invocation: a stage
+    // that starts from one of them cannot keep weights grown from its old start.
+    let mut trained: Vec<String> = Vec::new();
     for e in order {
         for (kind, task) in ExperimentPreset::networks(e) {
             let name = format!("{}-{}", e.name(), kind.name());
             let run_dir = out.join("runs").join(&name);
             let cfg = preset.train_config(e, kind, task, &dataset, out);
+            if let Some(why) = stale(&run_dir, &cfg, &trained)? {
+                progress(&format!("{name}: {why}; training it anew"));
+                std::fs::remove_dir_all(&run_dir).map_err(io(&run_dir))?;
+            }
             let done = latest_checkpoint(&run_dir)
                 .ok()
                 .and_then(|c| std::fs::read_to_string(c.join("state.json")).ok())
@@ -535,6 +545,9 @@ pub fn run(
                         hook,
                     )?;
                 }
+            }
+            if !done {
+                trained.push(name.clone());
             }
             let train_s = if done { 0.0 } else { t.elapsed().as_secs_f64() };
             let eval_dir = out.join("eval").join(&name);
@@ -600,6 +613,83 @@ pub fn run(
     let p = out.join("REPORT.md");
     write_atomic(&p, report.as_bytes())?;
     Ok(rows)
+}
+
+/// Why the run in `run_dir` can be neither kept nor resumed as the stage `cfg` describes, or
+/// `None` when there is no run there or it fits: its start (`cfg.init`) is one of the stages
+/// `trained` in this invocation, or its recorded `config.json` differs from `cfg` (see
+/// [`config_differences`]). A `config.json` that cannot be read is an error, not a reason to
+/// delete the run.
+fn stale(run_dir: &Path, cfg: &TrainConfig, trained: &[String]) -> Result<Option<String>> {
+    if !run_dir.join("config.json").exists() {
+        return Ok(None);
+    }
+    if let Some(start) = cfg.init.as_deref().and_then(Path::file_name) {
+        let start = start.to_string_lossy();
+        if trained.iter().any(|t| *t == start) {
+            return Ok(Some(format!("its start, runs/{start}, was trained again")));
+        }
+    }
+    let diffs = config_differences(&read_config(run_dir)?, cfg);
+    Ok((!diffs.is_empty()).then(|| {
+        format!(
+            "its config.json differs from the preset's ({})",
+            diffs.join(", ")
+        )
+    }))
+}
+
+/// The fields in which two training configurations differ, as `field: old -> new` (nested
+/// fields dotted, such as `loss.negative`). Not compared: `iterations` and `checkpoint_every`
+/// (a stage lengthened trains on from its checkpoint), `workers` (training's bytes do not
+/// depend on it) and the directory of `dataset` and `init` (an experiment directory can be
+/// moved; `init` is compared by the run it names).
+pub fn config_differences(old: &TrainConfig, new: &TrainConfig) -> Vec<String> {
+    fn flat(prefix: &str, v: serde_json::Value, out: &mut BTreeMap<String, serde_json::Value>) {
+        match v {
+            serde_json::Value::Object(m) => {
+                for (k, v) in m {
+                    let key = if prefix.is_empty() {
+                        k
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
+                    flat(&key, v, out);
+                }
+            }
+            v => {
+                out.insert(prefix.to_string(), v);
+            }
+        }
+    }
+    let fields = |c: &TrainConfig| {
+        // Through the text `config.json` holds, so an f32 reads as written (0.2, not the
+        // f64 nearest to the f32).
+        let mut m = BTreeMap::new();
+        let text = serde_json::to_string(c).unwrap_or_default();
+        if let Ok(v) = serde_json::from_str(&text) {
+            flat("", v, &mut m);
+        }
+        for k in ["iterations", "checkpoint_every", "workers", "dataset"] {
+            m.remove(k);
+        }
+        let run = c
+            .init
+            .as_deref()
+            .and_then(Path::file_name)
+            .map(|n| serde_json::Value::from(n.to_string_lossy().into_owned()));
+        m.insert("init".into(), run.unwrap_or(serde_json::Value::Null));
+        m
+    };
+    let (a, b) = (fields(old), fields(new));
+    let shown = |v: Option<&serde_json::Value>| v.map_or("(absent)".into(), |v| v.to_string());
+    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    keys.into_iter()
+        .filter(|k| a.get(*k) != b.get(*k))
+        .map(|k| format!("{k}: {} -> {}", shown(a.get(k)), shown(b.get(k))))
+        .collect()
 }
 
 /// Composes `DIR/figures/<experiment>-grid.png` from the selected frames of the experiment's
@@ -871,6 +961,39 @@ fn report(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_stage_config_differs_in_what_it_trains_not_in_its_length_workers_or_directory() {
+        let p = ExperimentPreset::named("standard").unwrap();
+        let stage = |o: &str| {
+            let o = Path::new(o);
+            p.train_config(
+                Experiment::E1,
+                ModelKind::Lstm,
+                Task::Detection,
+                &o.join("dataset"),
+                o,
+            )
+        };
+        let a = stage("/a");
+        let mut b = stage("/moved/b");
+        b.iterations *= 2;
+        b.checkpoint_every *= 2;
+        b.workers += 5;
+        assert_eq!(config_differences(&a, &b), Vec::<String>::new());
+        b.loss.negative = 0.3;
+        b.init = Some("/moved/b/runs/e3-cnn".into());
+        assert_eq!(
+            config_differences(&a, &b),
+            [
+                "init: \"e1-cnn\" -> \"e3-cnn\"",
+                "loss.negative: 0.1 -> 0.3"
+            ]
+        );
+        // A field left out of the file at its default (negative_repeat at 1) and set.
+        b.negative_repeat = 3;
+        assert!(config_differences(&a, &b).contains(&"negative_repeat: (absent) -> 3".into()));
+    }
 
     #[test]
     fn standard_trains_its_detection_lstms_over_whole_sequences() {

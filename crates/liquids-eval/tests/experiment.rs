@@ -1,5 +1,6 @@
 //! A tiny end-to-end experiment: dataset, training, evaluation, report; a rerun reuses every
-//! stage, a lost stage is redone and a lengthened one trained on and scored anew.
+//! stage, a lost stage is redone, a lengthened one trained on and scored anew, and one whose
+//! config or start changed trained anew with everything after it.
 
 use burn::tensor::Device;
 use liquids_data::Experiment;
@@ -277,6 +278,51 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
     assert_eq!(fourth, want, "{fourth:?}");
     let lstm = rows4.iter().find(|r| r.model == ModelKind::Lstm).unwrap();
     assert!(lstm.seconds[0] > 0.0 && lstm.seconds[1] > 0.0);
+    // A stage whose recorded config differs from the preset's in more than its length is
+    // trained anew, and so is every stage that starts from one trained again.
+    let mut other = longer.clone();
+    other.augment.colour += 0.25;
+    let mut fifth = Vec::new();
+    run(&[Experiment::E3], &other, &out, &Device::flex(), &mut |m| {
+        fifth.push(m.to_string())
+    })
+    .unwrap();
+    let colour = |c: f32| format!("augment.colour: {} -> {}", c, c + 0.25);
+    assert_eq!(
+        fifth[..4],
+        [
+            "dataset".to_string(),
+            format!(
+                "e3-cnn: its config.json differs from the preset's ({}); training it anew",
+                colour(longer.augment.colour)
+            ),
+            "training e3-cnn".into(),
+            "evaluating e3-cnn".into(),
+        ],
+        "{fifth:?}"
+    );
+    for name in ["e3-mfcnn", "e3-lstm"] {
+        assert!(
+            fifth.contains(&format!(
+                "{name}: its start, runs/e3-cnn, was trained again; training it anew"
+            )),
+            "{fifth:?}"
+        );
+        assert!(fifth.contains(&format!("training {name}")), "{fifth:?}");
+    }
+    for name in ["e3-cnn", "e3-mfcnn", "e3-lstm"] {
+        let run = out.join("runs").join(name);
+        let c = liquids_nets::training::read_config(&run).unwrap();
+        assert_eq!(c.augment, other.augment, "{name}");
+        // Trained from its first iteration, not on from the old run's checkpoints.
+        let its: Vec<usize> = liquids_nets::training::read_metrics(&run)
+            .unwrap()
+            .iter()
+            .map(|m| m.iteration)
+            .collect();
+        assert_eq!(its.first(), Some(&1), "{name}: {its:?}");
+        assert!(its.windows(2).all(|w| w[0] < w[1]), "{name}: {its:?}");
+    }
     // An unknown preset is named.
     assert!(ExperimentPreset::named("huge")
         .unwrap_err()
