@@ -464,17 +464,23 @@ pub fn run(
     };
     std::fs::create_dir_all(out).map_err(io(out))?;
     let mut stages: Vec<(String, f64)> = Vec::new();
+    let mut times = StageTimes::read(out)?;
     let dataset = out.join("dataset");
     progress("dataset");
     let t = Instant::now();
-    generate(
+    let made = generate(
         &preset.dataset,
         &dataset,
         Shard::ALL,
         Phase::All,
         &mut |_| {},
     )?;
-    stages.push(("dataset".into(), t.elapsed().as_secs_f64()));
+    let secs = t.elapsed().as_secs_f64();
+    if made.sims_done + made.sequences_done > 0 {
+        let went_on = made.sims_skipped + made.sequences_skipped > 0;
+        times.record(out, "dataset", secs, went_on)?;
+    }
+    stages.push(("dataset".into(), secs));
     // E4 needs E1's LSTM-CNN, and with the init chain E2 needs E1's CNN.
     let mut order: Vec<Experiment> = which.to_vec();
     if order.iter().any(|&e| preset.needs_e1(e)) && !order.contains(&Experiment::E1) {
@@ -502,10 +508,13 @@ pub fn run(
                 .and_then(|s| serde_json::from_str::<liquids_nets::training::TrainState>(&s).ok())
                 .is_some_and(|s| s.iteration >= cfg.iterations);
             let t = Instant::now();
+            // Trained on from a checkpoint an earlier invocation left (interrupted or
+            // shorter).
+            let resume = !done
+                && run_dir.join("config.json").exists()
+                && latest_checkpoint(&run_dir).is_ok();
             if !done {
                 progress(&format!("training {name}"));
-                let resume =
-                    run_dir.join("config.json").exists() && latest_checkpoint(&run_dir).is_ok();
                 let held = match cfg.eval_every {
                     Some(_) => Some(HeldOutSubset::new(
                         &dataset,
@@ -546,10 +555,11 @@ pub fn run(
                     )?;
                 }
             }
+            let train_s = if done { 0.0 } else { t.elapsed().as_secs_f64() };
             if !done {
                 trained.push(name.clone());
+                times.record(out, &format!("train {name}"), train_s, resume)?;
             }
-            let train_s = if done { 0.0 } else { t.elapsed().as_secs_f64() };
             let eval_dir = out.join("eval").join(&name);
             let summary_path = eval_dir.join("summary.json");
             let t = Instant::now();
@@ -581,7 +591,9 @@ pub fn run(
                         VideoEncoder::default(),
                         &device,
                     )?;
-                    (done.summary, done.per_sequence, t.elapsed().as_secs_f64())
+                    let secs = t.elapsed().as_secs_f64();
+                    times.record(out, &format!("eval {name}"), secs, false)?;
+                    (done.summary, done.per_sequence, secs)
                 }
             };
             write_curves(&run_dir, &eval_dir, &format!("{name}: learning curves"))?;
@@ -609,7 +621,7 @@ pub fn run(
         what: e.to_string(),
     })?;
     write_atomic(&p, text.as_bytes())?;
-    let report = report(preset, &rows, &stages, &figures);
+    let report = report(preset, &rows, &stages, &times, &figures);
     let p = out.join("REPORT.md");
     write_atomic(&p, report.as_bytes())?;
     Ok(rows)
@@ -774,6 +786,7 @@ fn report(
     preset: &ExperimentPreset,
     rows: &[Row],
     stages: &[(String, f64)],
+    times: &StageTimes,
     figures: &[String],
 ) -> String {
     let mut s = String::new();
@@ -950,12 +963,101 @@ fn report(
     let _ = writeln!(s, "- E4 (detection + tracking from RGB, LSTM-CNN from E1's weights): best F1 at slack 2 = {}.", fmt(get(Experiment::E4, ModelKind::Lstm)));
     let _ = writeln!(
         s,
-        "\n## Wall time per stage (this run; 0 = reused from an earlier run)\n"
+        "\n## Wall time per stage\n\nEach stage's wall time as `DIR/stages.json` records it, summed over the invocations that worked on it, and this invocation's share.\n"
     );
-    for (name, secs) in stages {
-        let _ = writeln!(s, "- {name}: {secs:.1} s");
+    let (mut total, mut missing, mut partial) = (0.0, 0, 0);
+    for (name, now) in stages {
+        let line = match times.0.get(name) {
+            Some(t) => {
+                total += t.seconds;
+                partial += usize::from(t.resumed);
+                let what = match (*now > 0.0, t.resumed) {
+                    (_, true) => "; resumed from an interrupted part whose time was not recorded",
+                    (true, false) => "",
+                    (false, false) => "; reused from an earlier invocation",
+                };
+                format!("{:.1} s (this invocation {now:.1} s{what})", t.seconds)
+            }
+            None => {
+                missing += 1;
+                format!("not recorded (this invocation {now:.1} s; finished before `stages.json` was kept)")
+            }
+        };
+        let _ = writeln!(s, "- {name}: {line}");
     }
+    let _ = writeln!(
+        s,
+        "\nAll stages: {total:.0} s ({:.0} min){}.",
+        total / 60.0,
+        match (missing, partial) {
+            (0, 0) => String::new(),
+            (m, 0) => format!("; a lower bound: {m} stage(s) not recorded"),
+            (0, p) => format!("; a lower bound: {p} stage(s) resumed from unrecorded parts"),
+            (m, p) => format!(
+                "; a lower bound: {m} stage(s) not recorded, {p} resumed from unrecorded parts"
+            ),
+        }
+    );
     s
+}
+
+/// `DIR/stages.json`: the wall time of each stage (`dataset`, `train <e>-<net>`,
+/// `eval <e>-<net>`), summed over the invocations that worked on it, so a run made in several
+/// invocations still reports what each stage cost. Owned here; written atomically after each
+/// stage.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageTimes(pub BTreeMap<String, StageTime>);
+
+/// One stage's entry in `stages.json`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageTime {
+    /// Wall time (s) of the recorded work on the stage.
+    pub seconds: f64,
+    /// The stage went on from output an interrupted invocation left, whose time was not
+    /// recorded: `seconds` is then a lower bound.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub resumed: bool,
+}
+
+impl StageTimes {
+    /// The file's name in the experiment directory.
+    pub const FILE: &'static str = "stages.json";
+
+    /// The times recorded in `dir` (none when the file is absent).
+    pub fn read(dir: &Path) -> Result<StageTimes> {
+        let p = dir.join(Self::FILE);
+        match std::fs::read_to_string(&p) {
+            Ok(text) => serde_json::from_str(&text).map_err(|e| Error::File {
+                path: p,
+                what: e.to_string(),
+            }),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(StageTimes::default()),
+            Err(source) => Err(Error::Io { path: p, source }),
+        }
+    }
+
+    /// Records `seconds` of work on `stage` and writes the file: work from scratch replaces
+    /// the entry; work that `went_on` from earlier output adds to the entry that output's
+    /// invocation recorded, or, with none, starts one marked `resumed`.
+    pub fn record(&mut self, dir: &Path, stage: &str, seconds: f64, went_on: bool) -> Result<()> {
+        let entry = match (went_on, self.0.get(stage)) {
+            (true, Some(t)) => StageTime {
+                seconds: t.seconds + seconds,
+                resumed: t.resumed,
+            },
+            (went_on, _) => StageTime {
+                seconds,
+                resumed: went_on,
+            },
+        };
+        self.0.insert(stage.to_string(), entry);
+        let p = dir.join(Self::FILE);
+        let text = serde_json::to_string_pretty(self).map_err(|e| Error::File {
+            path: p.clone(),
+            what: e.to_string(),
+        })?;
+        write_atomic(&p, text.as_bytes())
+    }
 }
 
 #[cfg(test)]

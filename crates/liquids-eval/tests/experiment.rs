@@ -4,7 +4,7 @@
 
 use burn::tensor::Device;
 use liquids_data::Experiment;
-use liquids_eval::experiment::{run, ExperimentPreset};
+use liquids_eval::experiment::{run, ExperimentPreset, StageTimes};
 use liquids_nets::ModelKind;
 
 #[test]
@@ -213,6 +213,18 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         .iter()
         .filter(|r| r.experiment == Experiment::E3)
         .all(|r| r.summary.slacks[2].best_f1.is_some()));
+    // `stages.json` records each stage's wall time, the rows' own.
+    let times = StageTimes::read(&out).unwrap();
+    assert!(times.0["dataset"].seconds > 0.0);
+    for r in &rows {
+        let name = format!("{}-{}", r.experiment, r.model);
+        // (Read back from JSON: equal to ~1 ulp.)
+        let close = |stage: String, s: f64| (times.0[&stage].seconds - s).abs() < 1e-9;
+        assert!(close(format!("train {name}"), r.seconds[0]), "{name}");
+        assert!(close(format!("eval {name}"), r.seconds[1]), "{name}");
+    }
+    assert_eq!(times.0.len(), 1 + 2 * rows.len());
+    assert!(times.0.values().all(|t| !t.resumed));
     // A rerun does no work; removing one evaluation redoes only that stage.
     let mut again = Vec::new();
     let rows2 = run(
@@ -225,6 +237,16 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
     .unwrap();
     assert_eq!(again, ["dataset"], "{again:?}");
     assert!(rows2.iter().all(|r| r.seconds == [0.0, 0.0]));
+    // ... and its report gives the stages' recorded times, not the rerun's zeros.
+    assert_eq!(StageTimes::read(&out).unwrap(), times);
+    let report2 = std::fs::read_to_string(out.join("REPORT.md")).unwrap();
+    let e1 = rows[0].seconds[0];
+    assert!(
+        report2.contains(&format!(
+            "- train e1-cnn: {e1:.1} s (this invocation 0.0 s; reused from an earlier invocation)"
+        )),
+        "{report2}"
+    );
     // The reused summaries are the same numbers (read back from JSON: equal to ~1 ulp).
     for (a, b) in rows.iter().zip(&rows2) {
         for (x, y) in a.summary.slacks.iter().zip(&b.summary.slacks) {
@@ -278,6 +300,13 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
     assert_eq!(fourth, want, "{fourth:?}");
     let lstm = rows4.iter().find(|r| r.model == ModelKind::Lstm).unwrap();
     assert!(lstm.seconds[0] > 0.0 && lstm.seconds[1] > 0.0);
+    // The lengthened stage's time is the shorter run's and this one's together.
+    let first = rows
+        .iter()
+        .find(|r| r.experiment == Experiment::E3 && r.model == ModelKind::Lstm);
+    let t = StageTimes::read(&out).unwrap().0["train e3-lstm"];
+    assert!((t.seconds - (first.unwrap().seconds[0] + lstm.seconds[0])).abs() < 1e-9);
+    assert!(!t.resumed);
     // A stage whose recorded config differs from the preset's in more than its length is
     // trained anew, and so is every stage that starts from one trained again.
     let mut other = longer.clone();
