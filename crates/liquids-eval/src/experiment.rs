@@ -835,8 +835,8 @@ fn report(
             LrSchedule::Cosine => " with a cosine decay to 0",
         },
         match (preset.augment.flip, preset.augment.colour) {
-            (false, c) if c == 0.0 => "no augmentation".to_string(),
-            (true, c) if c == 0.0 => "training items mirrored left-right at random".to_string(),
+            (false, 0.0) => "no augmentation".to_string(),
+            (true, 0.0) => "training items mirrored left-right at random".to_string(),
             (false, c) => format!("a colour jitter of {c} on the training items"),
             (true, c) => format!(
                 "training items mirrored left-right at random and colour-jittered by {c}"

@@ -186,7 +186,7 @@ impl Qualitative {
             std::fs::create_dir_all(&dir).map_err(io(&dir))?;
             self.current = Some((f.sequence.to_string(), dir));
         }
-        let rgb = read_rgb(&SequenceDir::new(&f.dir).rgb(f.frame))?;
+        let rgb = read_rgb(&SequenceDir::new(f.dir).rgb(f.frame))?;
         let (w, h) = (rgb.width() as usize, rgb.height() as usize);
         let truth = resize_mask(f.truth, (f.width, f.height), (w, h));
         let prob = resize_map(f.probability, (f.width, f.height), (w, h));
