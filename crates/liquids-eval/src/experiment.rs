@@ -27,7 +27,7 @@ use crate::qualitative::{display_name, QualitativeOptions};
 use crate::score::Summary;
 use crate::visual::VideoEncoder;
 use crate::Accumulator;
-use crate::{write_atomic, write_png, Error, Result};
+use crate::{write_atomic, write_json, write_png, Error, Result};
 
 /// Sizes of an experiment run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -502,17 +502,16 @@ pub fn run(
                 progress(&format!("{name}: {why}; training it anew"));
                 std::fs::remove_dir_all(&run_dir).map_err(io(&run_dir))?;
             }
-            let done = latest_checkpoint(&run_dir)
-                .ok()
+            // The last checkpoint an earlier invocation left, if any: done when it reached the
+            // iterations, else trained on from it (interrupted or shorter).
+            let latest = latest_checkpoint(&run_dir).ok();
+            let done = latest
+                .as_ref()
                 .and_then(|c| std::fs::read_to_string(c.join("state.json")).ok())
                 .and_then(|s| serde_json::from_str::<liquids_nets::training::TrainState>(&s).ok())
                 .is_some_and(|s| s.iteration >= cfg.iterations);
+            let resume = !done && latest.is_some() && run_dir.join("config.json").exists();
             let t = Instant::now();
-            // Trained on from a checkpoint an earlier invocation left (interrupted or
-            // shorter).
-            let resume = !done
-                && run_dir.join("config.json").exists()
-                && latest_checkpoint(&run_dir).is_ok();
             if !done {
                 progress(&format!("training {name}"));
                 let held = match cfg.eval_every {
@@ -614,13 +613,7 @@ pub fn run(
         }
         figures.push(experiment_grid(e, &dataset, out)?);
     }
-    let results = Results::new(preset, &rows);
-    let p = out.join("results.json");
-    let text = serde_json::to_string_pretty(&results).map_err(|e| Error::File {
-        path: p.clone(),
-        what: e.to_string(),
-    })?;
-    write_atomic(&p, text.as_bytes())?;
+    write_json(&out.join("results.json"), &Results::new(preset, &rows))?;
     let report = report(preset, &rows, &stages, &times, &figures);
     let p = out.join("REPORT.md");
     write_atomic(&p, report.as_bytes())?;
@@ -1051,12 +1044,7 @@ impl StageTimes {
             },
         };
         self.0.insert(stage.to_string(), entry);
-        let p = dir.join(Self::FILE);
-        let text = serde_json::to_string_pretty(self).map_err(|e| Error::File {
-            path: p.clone(),
-            what: e.to_string(),
-        })?;
-        write_atomic(&p, text.as_bytes())
+        write_json(&dir.join(Self::FILE), self)
     }
 }
 

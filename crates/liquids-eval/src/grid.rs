@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::raster::{self, Anchor};
 use crate::visual::{heatmap_overlay, mask_overlay, resize_map, resize_mask, TRUTH_COLOUR};
-use crate::{write_atomic, write_png, Error, Result};
+use crate::{write_png, Error, Result};
 
 /// Positive sequences in a grid by default (the paper's figure 4 has about this many).
 pub const GRID_POSITIVES: usize = 8;
@@ -137,12 +137,7 @@ pub fn write_selection(
         )?;
     }
     let selected: Vec<Selected> = rows.iter().map(|r| r.0.clone()).collect();
-    let index = dir.join("index.json");
-    let text = serde_json::to_string_pretty(&selected).map_err(|e| Error::File {
-        path: index.clone(),
-        what: e.to_string(),
-    })?;
-    write_atomic(&index, text.as_bytes())?;
+    crate::write_json(&dir.join("index.json"), &selected)?;
     Ok((selected, dir))
 }
 

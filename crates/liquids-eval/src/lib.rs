@@ -84,3 +84,12 @@ pub(crate) fn write_png_with(
 pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
     Ok(liquids_sim::files::write_atomic(path, bytes)?)
 }
+
+/// Writes `value` to `path` as pretty-printed JSON, atomically ([`write_atomic`]).
+pub fn write_json<T: serde::Serialize + ?Sized>(path: &std::path::Path, value: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| Error::File {
+        path: path.to_path_buf(),
+        what: e.to_string(),
+    })?;
+    write_atomic(path, text.as_bytes())
+}

@@ -218,11 +218,6 @@ pub fn write_report(acc: &Accumulator, out: &Path) -> Result<Summary> {
         &image::DynamicImage::ImageRgb8(figure.to_image()),
         &out.join("pr.png"),
     )?;
-    let p = out.join("summary.json");
-    let text = serde_json::to_string_pretty(&summary).map_err(|e| Error::File {
-        path: p.clone(),
-        what: e.to_string(),
-    })?;
-    write_atomic(&p, text.as_bytes())?;
+    crate::write_json(&out.join("summary.json"), &summary)?;
     Ok(summary)
 }
