@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use liquids_data::{generate, Augment, DatasetConfig, Experiment, Phase, Shard};
+use liquids_nets::loss::LossWeights;
 use liquids_nets::training::{
     latest_checkpoint, read_config, train_observed, LrSchedule, LstmStart, Task, TrainConfig,
 };
@@ -45,6 +46,14 @@ pub struct ExperimentPreset {
     /// Training iterations of E3's MF-CNN and LSTM-CNN, when they differ from `iterations`.
     #[serde(default)]
     pub tracking_iterations: Option<usize>,
+    /// Training iterations of E3's CNN, when they differ from `cnn_iterations`.
+    #[serde(default)]
+    pub tracking_cnn_iterations: Option<usize>,
+    /// Loss weights of the detection networks (E1's and E2's, which learn visible liquid
+    /// from RGB), when they differ from the paper's 1.0 on liquid and 0.1 elsewhere; the
+    /// tracking networks (E3) and E4 keep the paper's.
+    #[serde(default)]
+    pub detection_loss: Option<LossWeights>,
     /// The paper's init chain: E1's MF-CNN and LSTM-CNN and E2's LSTM-CNN start from E1's
     /// trained CNN (every tensor whose name and shape fit: the trunk, the second 1x1 layer and
     /// the deconvolution; the MF-CNN also the first 1x1 layer, as its last frame's slice), as
@@ -133,6 +142,8 @@ impl ExperimentPreset {
                 lr: 1e-4,
                 cnn_iterations: None,
                 tracking_iterations: None,
+                tracking_cnn_iterations: None,
+                detection_loss: None,
                 init_chain: true,
                 tracking_chain: false,
                 init_lr: None,
@@ -155,6 +166,8 @@ impl ExperimentPreset {
                 lr: 1e-3,
                 cnn_iterations: Some(480),
                 tracking_iterations: None,
+                tracking_cnn_iterations: None,
+                detection_loss: None,
                 init_chain: true,
                 tracking_chain: false,
                 init_lr: None,
@@ -201,6 +214,14 @@ impl ExperimentPreset {
             //   the CNN) on an AVX-512 Xeon; on an AVX2 EPYC the whole run gave 0.396, its
             //   CNN 0.440 (0.521 there), inside training's seed-to-seed spread
             //   (docs/results/standard/README.md);
+            // - E1's CNN trains 3,000 iterations, the detection networks (E1's, E2's) with
+            //   loss weights 1.0 / 0.3 instead of the paper's 1.0 / 0.1: at two seeds the E1
+            //   CNN's best F1 went 0.567 / 0.453 (1,500, 0.1) -> 0.601 / 0.556 (3,000) ->
+            //   0.581 / 0.654 (3,000, 0.3), and the E1 LSTM-CNN from the last, with the
+            //   LSTM-CNN recipe below at 0.3, scored 0.610 at seed 0 (0.576 at the preset
+            //   before), above its CNN (paired +0.006 .. +0.050). E3's CNN keeps 1,500 and
+            //   tracking and E4 the paper's weights, unmeasured otherwise (BENCHMARKS.md,
+            //   "What moved held-out F1");
             // - the LSTM-CNNs' LSTM starts at random: fitted to the CNN it starts from
             //   (`lstm_start: distil`, 1 % of the CNN's spread left) it scored the same, 0.577
             //   against 0.576 (paired interval -0.011 .. +0.011), on the dataset of the commit
@@ -209,8 +230,13 @@ impl ExperimentPreset {
                 name: "standard".into(),
                 dataset: DatasetConfig::preset("standard").map_err(|_| bad())?,
                 iterations: 600,
-                cnn_iterations: Some(1500),
+                cnn_iterations: Some(3000),
                 tracking_iterations: Some(300),
+                tracking_cnn_iterations: Some(1500),
+                detection_loss: Some(LossWeights {
+                    positive: 1.0,
+                    negative: 0.3,
+                }),
                 init_chain: true,
                 tracking_chain: true,
                 cnn_batch: 4,
@@ -262,6 +288,9 @@ impl ExperimentPreset {
     ) -> TrainConfig {
         let mut c = TrainConfig::paper(kind, task, dataset.to_path_buf(), e);
         c.iterations = self.iterations_of(e, kind);
+        if let (Task::Detection, Some(w)) = (task, self.detection_loss) {
+            c.loss = w;
+        }
         c.lr = self.lr;
         c.lr_schedule = self.lr_schedule;
         c.augment = self.augment;
@@ -313,6 +342,11 @@ impl ExperimentPreset {
     /// Training iterations of a network of `kind` in experiment `e`.
     pub fn iterations_of(&self, e: Experiment, kind: ModelKind) -> usize {
         match (kind, self.cnn_iterations, self.tracking_iterations) {
+            (ModelKind::Cnn, _, _)
+                if e == Experiment::E3 && self.tracking_cnn_iterations.is_some() =>
+            {
+                self.tracking_cnn_iterations.unwrap_or(self.iterations)
+            }
             (ModelKind::Cnn, Some(n), _) => n,
             (_, _, Some(n)) if e == Experiment::E3 => n,
             (ModelKind::Lstm, _, _) if matches!(e, Experiment::E1 | Experiment::E2) => {
@@ -788,7 +822,7 @@ fn report(
     let d = &preset.dataset;
     let _ = writeln!(
         s,
-        "Setup: {} simulations, {} sequences of {} frames at {}x{} ({} spp); {} training iterations per CNN and {} per MF-CNN and LSTM-CNN{} (CNN batch {}, MF-CNN window {}, LSTM-CNN unroll {} / {}{} batch {}), Adam lr {}{}{}; {}; {}. Test sets hold out whole simulations. Metric: pixel precision/recall at slack (Euclidean), micro-averaged over all test frames.\n",
+        "Setup: {} simulations, {} sequences of {} frames at {}x{} ({} spp); {} training iterations per CNN{} and {} per MF-CNN and LSTM-CNN{} (CNN batch {}, MF-CNN window {}, LSTM-CNN unroll {} / {}{} batch {}), Adam lr {}{}{}; loss weights 1.0 on liquid, 0.1 elsewhere{}; {}; {}. Test sets hold out whole simulations. Metric: pixel precision/recall at slack (Euclidean), micro-averaged over all test frames.\n",
         if d.scenes.iter().any(|x| x == "all") { 81 } else { d.scenes.len() },
         d.sequences,
         d.frames[1] - d.frames[0],
@@ -796,6 +830,10 @@ fn report(
         d.height,
         d.spp,
         preset.iterations_of(Experiment::E1, ModelKind::Cnn),
+        match preset.iterations_of(Experiment::E3, ModelKind::Cnn) {
+            n if n != preset.iterations_of(Experiment::E1, ModelKind::Cnn) => format!(" ({n} for E3's)"),
+            _ => String::new(),
+        },
         match preset.tracking_iterations {
             Some(n) if n != preset.iterations => format!("{} ({n} in E3)", preset.iterations),
             _ => preset.iterations.to_string(),
@@ -826,6 +864,10 @@ fn report(
         match preset.lr_schedule {
             LrSchedule::Constant => "",
             LrSchedule::Cosine => " with a cosine decay to 0",
+        },
+        match preset.detection_loss {
+            Some(w) => format!(" ({} and {} for the detection networks, E1's and E2's)", w.positive, w.negative),
+            None => String::new(),
         },
         match (preset.augment.flip, preset.augment.colour) {
             (false, 0.0) => "no augmentation".to_string(),
@@ -1083,6 +1125,54 @@ mod tests {
         // A field left out of the file at its default (negative_repeat at 1) and set.
         b.negative_repeat = 3;
         assert!(config_differences(&a, &b).contains(&"negative_repeat: (absent) -> 3".into()));
+    }
+
+    #[test]
+    fn standard_trains_the_detection_cnn_longest_at_background_weight_0_3_and_tracking_as_before() {
+        let p = ExperimentPreset::named("standard").unwrap();
+        let (d, o) = (Path::new("D"), Path::new("O"));
+        let paper = LossWeights::default();
+        let heavier = LossWeights {
+            positive: 1.0,
+            negative: 0.3,
+        };
+        for (e, kind, task, iterations, loss) in [
+            (
+                Experiment::E1,
+                ModelKind::Cnn,
+                Task::Detection,
+                3000,
+                heavier,
+            ),
+            (
+                Experiment::E1,
+                ModelKind::MfCnn,
+                Task::Detection,
+                600,
+                heavier,
+            ),
+            (
+                Experiment::E1,
+                ModelKind::Lstm,
+                Task::Detection,
+                320,
+                heavier,
+            ),
+            (
+                Experiment::E2,
+                ModelKind::Lstm,
+                Task::Detection,
+                320,
+                heavier,
+            ),
+            (Experiment::E3, ModelKind::Cnn, Task::Tracking, 1500, paper),
+            (Experiment::E3, ModelKind::Lstm, Task::Tracking, 300, paper),
+            (Experiment::E4, ModelKind::Lstm, Task::Both, 600, paper),
+        ] {
+            let c = p.train_config(e, kind, task, d, o);
+            assert_eq!((c.iterations, c.loss), (iterations, loss), "{e} {kind:?}");
+            assert_eq!(p.iterations_of(e, kind), iterations, "{e} {kind:?}");
+        }
     }
 
     #[test]

@@ -71,6 +71,12 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         assert_eq!(c.trunk_lr, trunk_lr, "{name}");
         assert_eq!(c.lr_schedule, preset.lr_schedule, "{name}");
         assert_eq!(c.augment, preset.augment, "{name}");
+        // The detection networks at the preset's loss weights, the others at the paper's.
+        let loss = match c.task {
+            liquids_nets::training::Task::Detection => preset.detection_loss.unwrap(),
+            _ => liquids_nets::loss::LossWeights::default(),
+        };
+        assert_eq!(c.loss, loss, "{name}");
     }
     // The LSTM-CNNs that start from a CNN start fitted to it (`tiny` sets `lstm_start:
     // distil`); E4, which starts from an LSTM-CNN, takes its weights as they are.

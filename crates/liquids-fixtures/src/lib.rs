@@ -82,6 +82,11 @@ pub fn experiment() -> ExperimentPreset {
         iterations: 3,
         cnn_iterations: Some(4),
         tracking_iterations: None,
+        tracking_cnn_iterations: None,
+        detection_loss: Some(liquids_nets::loss::LossWeights {
+            positive: 1.0,
+            negative: 0.3,
+        }),
         init_chain: true,
         tracking_chain: true,
         cnn_batch: 2,
