@@ -3,8 +3,10 @@
 //! leaves its output in `DIR/` and is skipped when rerun, so a crashed run resumes from the
 //! last finished stage (a training stage resumes from its last checkpoint). A stage is kept
 //! only while it is what the preset asks for: a run whose recorded configuration differs from
-//! the preset's in more than its iteration count (which a rerun lengthens), or whose starting
-//! weights were trained again, is trained anew, and so is everything downstream of it.
+//! the preset's in more than its iteration count (which a rerun lengthens), or that grew from
+//! other weights than its start now holds (a start trained again, in this invocation or an
+//! interrupted one: by the digest in the run's `init.json`), is trained anew, and so is
+//! everything downstream of it.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -14,7 +16,8 @@ use std::time::Instant;
 use liquids_data::{generate, Augment, DatasetConfig, Experiment, Phase, Shard};
 use liquids_nets::loss::LossWeights;
 use liquids_nets::training::{
-    latest_checkpoint, read_config, train_observed, LrSchedule, LstmStart, Task, TrainConfig,
+    latest_checkpoint, read_config, train_observed, InitRecord, LrSchedule, LstmStart, Task,
+    TrainConfig,
 };
 use liquids_nets::ModelKind;
 use serde::{Deserialize, Serialize};
@@ -524,15 +527,12 @@ pub fn run(
     let device = device.clone();
     let mut rows = Vec::new();
     let mut figures = Vec::new();
-    // The stages trained (from scratch or on from a checkpoint) in this invocation: a stage
-    // that starts from one of them cannot keep weights grown from its old start.
-    let mut trained: Vec<String> = Vec::new();
     for e in order {
         for (kind, task) in ExperimentPreset::networks(e) {
             let name = format!("{}-{}", e.name(), kind.name());
             let run_dir = out.join("runs").join(&name);
             let cfg = preset.train_config(e, kind, task, &dataset, out);
-            if let Some(why) = stale(&run_dir, &cfg, &trained)? {
+            if let Some(why) = stale(&run_dir, &cfg)? {
                 progress(&format!("{name}: {why}; training it anew"));
                 std::fs::remove_dir_all(&run_dir).map_err(io(&run_dir))?;
             }
@@ -590,7 +590,6 @@ pub fn run(
             }
             let train_s = if done { 0.0 } else { t.elapsed().as_secs_f64() };
             if !done {
-                trained.push(name.clone());
                 times.record(out, &format!("train {name}"), train_s, resume)?;
             }
             let eval_dir = out.join("eval").join(&name);
@@ -655,18 +654,18 @@ pub fn run(
 }
 
 /// Why the run in `run_dir` can be neither kept nor resumed as the stage `cfg` describes, or
-/// `None` when there is no run there or it fits: its start (`cfg.init`) is one of the stages
-/// `trained` in this invocation, or its recorded `config.json` differs from `cfg` (see
-/// [`config_differences`]). A `config.json` that cannot be read is an error, not a reason to
-/// delete the run.
-fn stale(run_dir: &Path, cfg: &TrainConfig, trained: &[String]) -> Result<Option<String>> {
+/// `None` when there is no run there or it fits: it grew from other weights than its start
+/// (`cfg.init`) now holds (see [`start_changed`]), or its recorded `config.json` differs from
+/// `cfg` (see [`config_differences`]). A `config.json` that cannot be read is an error, not a
+/// reason to delete the run.
+fn stale(run_dir: &Path, cfg: &TrainConfig) -> Result<Option<String>> {
     if !run_dir.join("config.json").exists() {
         return Ok(None);
     }
-    if let Some(start) = cfg.init.as_deref().and_then(Path::file_name) {
-        let start = start.to_string_lossy();
-        if trained.iter().any(|t| *t == start) {
-            return Ok(Some(format!("its start, runs/{start}, was trained again")));
+    if let Some(init) = cfg.init.as_deref() {
+        if let Some(why) = start_changed(run_dir, init)? {
+            let start = init.file_name().unwrap_or_default().to_string_lossy();
+            return Ok(Some(format!("its start, runs/{start}, {why}")));
         }
     }
     let diffs = config_differences(&read_config(run_dir)?, cfg);
@@ -676,6 +675,45 @@ fn stale(run_dir: &Path, cfg: &TrainConfig, trained: &[String]) -> Result<Option
             diffs.join(", ")
         )
     }))
+}
+
+/// Why the run in `run_dir` did not grow from the weights its start `init` holds now, or
+/// `None` when it did (or has no checkpoint yet: then it starts again anyway). By the
+/// run's `init.json` (the SHA-256 of the weights it read), so a start retrained or lengthened
+/// in any invocation, an interrupted one included, is seen, and one retrained to the same
+/// bytes (training is deterministic) is not a change. A run from before `init.json` was kept
+/// is judged by modification time, as `make` does: stale when the start's weights were
+/// written after the run's first checkpoint.
+fn start_changed(run_dir: &Path, init: &Path) -> Result<Option<String>> {
+    let Some(first) = first_checkpoint(run_dir) else {
+        return Ok(None);
+    };
+    let now = InitRecord::of(init)?;
+    match InitRecord::read(run_dir)? {
+        Some(then) => Ok((then.sha256 != now.sha256)
+            .then(|| "holds other weights than it was trained from (init.json)".to_string())),
+        None => {
+            let written = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+            let (start, own) = (written(&now.weights), written(&first));
+            Ok(match (start, own) {
+                (Some(s), Some(o)) if s > o => {
+                    Some("was written after it (no init.json, judged by modification time)".into())
+                }
+                _ => None,
+            })
+        }
+    }
+}
+
+/// The weights of the first checkpoint in `run_dir`, if any.
+fn first_checkpoint(run_dir: &Path) -> Option<PathBuf> {
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(run_dir.join("checkpoints"))
+        .ok()?
+        .filter_map(|e| e.ok().map(|e| e.path().join("weights.safetensors")))
+        .filter(|p| p.is_file())
+        .collect();
+    dirs.sort();
+    dirs.into_iter().next()
 }
 
 /// The fields in which two training configurations differ, as `field: old -> new` (nested
@@ -1113,13 +1151,13 @@ mod tests {
         b.checkpoint_every *= 2;
         b.workers += 5;
         assert_eq!(config_differences(&a, &b), Vec::<String>::new());
-        b.loss.negative = 0.3;
+        b.loss.negative = 0.5;
         b.init = Some("/moved/b/runs/e3-cnn".into());
         assert_eq!(
             config_differences(&a, &b),
             [
                 "init: \"e1-cnn\" -> \"e3-cnn\"",
-                "loss.negative: 0.1 -> 0.3"
+                "loss.negative: 0.3 -> 0.5"
             ]
         );
         // A field left out of the file at its default (negative_repeat at 1) and set.

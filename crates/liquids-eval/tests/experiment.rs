@@ -314,7 +314,7 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
     assert!((t.seconds - (first.unwrap().seconds[0] + lstm.seconds[0])).abs() < 1e-9);
     assert!(!t.resumed);
     // A stage whose recorded config differs from the preset's in more than its length is
-    // trained anew, and so is every stage that starts from one trained again.
+    // trained anew.
     let mut other = longer.clone();
     other.augment.colour += 0.25;
     let mut fifth = Vec::new();
@@ -336,10 +336,13 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         ],
         "{fifth:?}"
     );
+    // (The retrained E3 CNN is its old weights to the byte: tracking reads no colours. What
+    // trains its MF-CNN and LSTM-CNN anew is their own colour jitter.)
     for name in ["e3-mfcnn", "e3-lstm"] {
         assert!(
             fifth.contains(&format!(
-                "{name}: its start, runs/e3-cnn, was trained again; training it anew"
+                "{name}: its config.json differs from the preset's ({}); training it anew",
+                colour(longer.augment.colour)
             )),
             "{fifth:?}"
         );
@@ -358,6 +361,54 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         assert_eq!(its.first(), Some(&1), "{name}: {its:?}");
         assert!(its.windows(2).all(|w| w[0] < w[1]), "{name}: {its:?}");
     }
+    // A start trained on in an invocation that stopped before the stages downstream (here
+    // by `liquids train` itself): the next invocation keeps the start, which has its
+    // iterations, and trains anew what grew from its old weights; by init.json, or for a run
+    // without one (made before runs kept it) by modification time.
+    let cnn = out.join("runs/e3-cnn");
+    let its = liquids_nets::training::read_metrics(&cnn).unwrap().len();
+    std::fs::remove_file(out.join("runs/e3-lstm/init.json")).unwrap();
+    liquids_nets::training::train(
+        None,
+        &cnn,
+        true,
+        Some(its + 1),
+        &Device::flex(),
+        &mut |_| {},
+    )
+    .unwrap();
+    let mut sixth = Vec::new();
+    run(&[Experiment::E3], &other, &out, &Device::flex(), &mut |m| {
+        sixth.push(m.to_string())
+    })
+    .unwrap();
+    assert!(!sixth.contains(&"training e3-cnn".to_string()), "{sixth:?}");
+    assert!(
+        sixth.contains(
+            &"e3-mfcnn: its start, runs/e3-cnn, holds other weights than it was trained from \
+              (init.json); training it anew"
+                .to_string()
+        ),
+        "{sixth:?}"
+    );
+    assert!(
+        sixth.contains(
+            &"e3-lstm: its start, runs/e3-cnn, was written after it (no init.json, judged by \
+              modification time); training it anew"
+                .to_string()
+        ),
+        "{sixth:?}"
+    );
+    // Trained again from the same start, deterministically: kept from here on.
+    let mut seventh = Vec::new();
+    run(&[Experiment::E3], &other, &out, &Device::flex(), &mut |m| {
+        seventh.push(m.to_string())
+    })
+    .unwrap();
+    assert!(
+        !seventh.iter().any(|m| m.starts_with("training")),
+        "{seventh:?}"
+    );
     // An unknown preset is named.
     assert!(ExperimentPreset::named("huge")
         .unwrap_err()

@@ -12,6 +12,7 @@
 //!                                          and "heldout_loss", "heldout_f1" where it was scored
 //! RUN_DIR/checkpoints/NNNNNNNN/           model.bpk, optimizer.bpk, state.json, weights.safetensors
 //! RUN_DIR/latest.json                     {"checkpoint": "checkpoints/NNNNNNNN"}
+//! RUN_DIR/init.json                       with `init`: the weights file started from and its SHA-256
 //! ```
 
 use std::io::Write as _;
@@ -678,17 +679,62 @@ pub fn latest_checkpoint(run: &Path) -> Result<PathBuf> {
     Ok(run.join(l.checkpoint))
 }
 
-/// Weights to start from: a `.safetensors` file, a checkpoint directory or a run directory.
-fn init_weights(path: &Path) -> Result<(crate::weights::Weights, PathBuf)> {
-    let file = if path.is_file() {
+/// The weights file `init` names: a `.safetensors` file, a checkpoint directory's, or a run
+/// directory's latest checkpoint's.
+pub fn init_file(path: &Path) -> Result<PathBuf> {
+    Ok(if path.is_file() {
         path.to_path_buf()
     } else if path.join("weights.safetensors").is_file() {
         path.join("weights.safetensors")
     } else {
         latest_checkpoint(path)?.join("weights.safetensors")
-    };
+    })
+}
+
+/// Weights to start from (see [`init_file`]), and the file they were read from.
+fn init_weights(path: &Path) -> Result<(crate::weights::Weights, PathBuf)> {
+    let file = init_file(path)?;
     let (w, _) = crate::weights::read(&file)?;
     Ok((w, file))
+}
+
+/// `RUN_DIR/init.json`, written when a run starts from another's weights (`init`): which
+/// weights file it read and the SHA-256 of its bytes, so that whoever trained on from that
+/// start (a CNN retrained, a run lengthened) can tell the run no longer grew from what the
+/// start now holds. The file name alone cannot tell: a run retrained in place keeps it.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct InitRecord {
+    /// The weights file read, as [`init_file`] resolved `init` when the run began.
+    pub weights: PathBuf,
+    /// SHA-256 of that file's bytes when it was read, lower-case hex.
+    pub sha256: String,
+}
+
+impl InitRecord {
+    /// The record of starting from `init` now: the file it resolves to and its digest.
+    pub fn of(init: &Path) -> Result<InitRecord> {
+        InitRecord::of_file(init_file(init)?)
+    }
+
+    fn of_file(weights: PathBuf) -> Result<InitRecord> {
+        use sha2::Digest as _;
+        let bytes = std::fs::read(&weights).map_err(io_err(&weights))?;
+        let sha256 = sha2::Sha256::digest(&bytes)
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect();
+        Ok(InitRecord { weights, sha256 })
+    }
+
+    /// The record of the run in `run`, `None` for a run started from scratch or one trained
+    /// before runs kept it.
+    pub fn read(run: &Path) -> Result<Option<InitRecord>> {
+        let p = run.join("init.json");
+        if !p.exists() {
+            return Ok(None);
+        }
+        read_json(&p).map(Some)
+    }
 }
 
 /// Loads into `net` every tensor of `w` whose name and shape it has; the number loaded.
@@ -880,6 +926,7 @@ pub fn train_observed(
         let mut net = init_locked(&cfg.net, &device, Some(cfg.seed));
         if let Some(init) = &cfg.init {
             let (w, file) = init_weights(init)?;
+            write_json(&run.join("init.json"), &InitRecord::of_file(file.clone())?)?;
             net = init_from(net, &w, &file)?.0;
             if cfg.lstm_start == LstmStart::Distil {
                 let frames = distil_frames(&items, crate::distil::FRAMES)?;
