@@ -85,6 +85,12 @@ pub struct ExperimentPreset {
     /// needs fewer of them for the same frames.
     #[serde(default)]
     pub detection_lstm_iterations: Option<usize>,
+    /// E4's LSTM-CNN (all liquid from RGB) trains as the detection LSTM-CNNs do: items of
+    /// `unroll[0]` frames, `detection_lstm_iterations` of them (with whole-sequence unrolls:
+    /// trained as it is tested, from frame 0 fed back its own output). `false`: the tracking
+    /// unroll `unroll[1]` and `iterations`, as the paper's E4 is a tracking network.
+    #[serde(default)]
+    pub e4_detection_unroll: bool,
     /// Score each network on a fixed held-out subset every this many iterations while it
     /// trains (learning curves in `eval/<e>-<net>/curves.png`); `None`: only at the end.
     #[serde(default)]
@@ -140,6 +146,7 @@ impl ExperimentPreset {
                 unroll: [32, 160],
                 bptt: None,
                 detection_lstm_iterations: None,
+                e4_detection_unroll: false,
                 eval_every: Some(1000),
                 lstm_batch: 5,
                 lr: 1e-4,
@@ -164,6 +171,7 @@ impl ExperimentPreset {
                 unroll: [6, 6],
                 bptt: None,
                 detection_lstm_iterations: None,
+                e4_detection_unroll: false,
                 eval_every: Some(30),
                 lstm_batch: 1,
                 lr: 1e-3,
@@ -217,6 +225,10 @@ impl ExperimentPreset {
             //   the CNN) on an AVX-512 Xeon; on an AVX2 EPYC the whole run gave 0.396, its
             //   CNN 0.440 (0.521 there), inside training's seed-to-seed spread
             //   (docs/results/standard/README.md);
+            // - E4's LSTM-CNN likewise (`e4_detection_unroll`): from the E1 LSTM-CNN at 0.3,
+            //   600 items of 12 frames left it unsure (best threshold 0.03) at 0.229; 320
+            //   whole sequences gave 0.354 (paired +0.089 .. +0.162, best threshold 0.62),
+            //   for about 1,200 s more training (BENCHMARKS.md, "What moved held-out F1");
             // - E1's CNN trains 3,000 iterations, the detection networks (E1's, E2's) with
             //   loss weights 1.0 / 0.3 instead of the paper's 1.0 / 0.1: at two seeds the E1
             //   CNN's best F1 went 0.567 / 0.453 (1,500, 0.1) -> 0.601 / 0.556 (3,000) ->
@@ -247,6 +259,7 @@ impl ExperimentPreset {
                 unroll: [90, 12],
                 bptt: Some(12),
                 detection_lstm_iterations: Some(320),
+                e4_detection_unroll: true,
                 eval_every: Some(100),
                 lstm_batch: 1,
                 lr: 1e-3,
@@ -303,7 +316,7 @@ impl ExperimentPreset {
             ModelKind::MfCnn => 1,
             ModelKind::Lstm => self.lstm_batch,
         };
-        c.unroll = if task == Task::Detection {
+        c.unroll = if task == Task::Detection || (e == Experiment::E4 && self.e4_detection_unroll) {
             self.unroll[0]
         } else {
             self.unroll[1]
@@ -352,7 +365,10 @@ impl ExperimentPreset {
             }
             (ModelKind::Cnn, Some(n), _) => n,
             (_, _, Some(n)) if e == Experiment::E3 => n,
-            (ModelKind::Lstm, _, _) if matches!(e, Experiment::E1 | Experiment::E2) => {
+            (ModelKind::Lstm, _, _)
+                if matches!(e, Experiment::E1 | Experiment::E2)
+                    || (e == Experiment::E4 && self.e4_detection_unroll) =>
+            {
                 self.detection_lstm_iterations.unwrap_or(self.iterations)
             }
             _ => self.iterations,
@@ -876,13 +892,17 @@ fn report(
             Some(n) if n != preset.iterations => format!("{} ({n} in E3)", preset.iterations),
             _ => preset.iterations.to_string(),
         },
-        match preset.detection_lstm_iterations {
-            Some(n) if n != preset.iterations => format!(" ({n} per detection LSTM-CNN, E1's and E2's)"),
+        match (preset.detection_lstm_iterations, preset.e4_detection_unroll) {
+            (Some(n), false) if n != preset.iterations => format!(" ({n} per detection LSTM-CNN, E1's and E2's)"),
+            (Some(n), true) if n != preset.iterations => format!(" ({n} per LSTM-CNN of E1, E2 and E4)"),
             _ => String::new(),
         },
         preset.cnn_batch,
         preset.window,
-        preset.unroll[0],
+        match preset.e4_detection_unroll {
+            true => format!("{} (E4's too)", preset.unroll[0]),
+            false => preset.unroll[0].to_string(),
+        },
         preset.unroll[1],
         match preset.bptt {
             Some(b) => format!(" in truncated chunks of {b}"),
@@ -1205,7 +1225,7 @@ mod tests {
             ),
             (Experiment::E3, ModelKind::Cnn, Task::Tracking, 1500, paper),
             (Experiment::E3, ModelKind::Lstm, Task::Tracking, 300, paper),
-            (Experiment::E4, ModelKind::Lstm, Task::Both, 600, paper),
+            (Experiment::E4, ModelKind::Lstm, Task::Both, 320, paper),
         ] {
             let c = p.train_config(e, kind, task, d, o);
             assert_eq!((c.iterations, c.loss), (iterations, loss), "{e} {kind:?}");
@@ -1227,10 +1247,18 @@ mod tests {
         }
         let c = cfg(Experiment::E3, Task::Tracking);
         assert_eq!((c.unroll, c.bptt, c.iterations), (12, 12, 300));
+        // E4 as the detection LSTM-CNNs: whole sequences, 320 of them.
         let c = cfg(Experiment::E4, Task::Both);
-        assert_eq!((c.unroll, c.bptt, c.iterations), (12, 12, 600));
-        // Without `bptt`, an unroll is one chunk of at most 32 frames.
+        assert_eq!((c.unroll, c.bptt, c.iterations), (frames, 12, 320));
+        assert_eq!(p.iterations_of(Experiment::E4, ModelKind::Lstm), 320);
+        // The paper's E4 is a tracking network: the tracking unroll.
         let paper = ExperimentPreset::named("paper").unwrap();
+        let c = paper.train_config(Experiment::E4, ModelKind::Lstm, Task::Both, d, o);
+        assert_eq!(
+            (c.unroll, c.iterations),
+            (paper.unroll[1], paper.iterations)
+        );
+        // Without `bptt`, an unroll is one chunk of at most 32 frames.
         let c = paper.train_config(Experiment::E3, ModelKind::Lstm, Task::Tracking, d, o);
         assert_eq!((c.unroll, c.bptt), (160, 32));
         assert_eq!(

@@ -94,6 +94,7 @@ pub fn experiment() -> ExperimentPreset {
         unroll: [3, 3],
         bptt: None,
         detection_lstm_iterations: None,
+        e4_detection_unroll: true,
         eval_every: Some(2),
         lstm_batch: 1,
         lr: 1e-3,
