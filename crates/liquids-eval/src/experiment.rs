@@ -16,8 +16,8 @@ use std::time::Instant;
 use liquids_data::{generate, Augment, DatasetConfig, Experiment, Phase, Shard};
 use liquids_nets::loss::LossWeights;
 use liquids_nets::training::{
-    latest_checkpoint, read_config, train_observed, InitRecord, LrSchedule, LstmStart, Task,
-    TrainConfig,
+    init_file, latest_checkpoint, read_config, train_observed, InitRecord, LrSchedule, LstmStart,
+    Task, TrainConfig,
 };
 use liquids_nets::ModelKind;
 use serde::{Deserialize, Serialize};
@@ -316,7 +316,7 @@ impl ExperimentPreset {
             ModelKind::MfCnn => 1,
             ModelKind::Lstm => self.lstm_batch,
         };
-        c.unroll = if task == Task::Detection || (e == Experiment::E4 && self.e4_detection_unroll) {
+        c.unroll = if self.unrolls_as_detection(e) {
             self.unroll[0]
         } else {
             self.unroll[1]
@@ -365,14 +365,18 @@ impl ExperimentPreset {
             }
             (ModelKind::Cnn, Some(n), _) => n,
             (_, _, Some(n)) if e == Experiment::E3 => n,
-            (ModelKind::Lstm, _, _)
-                if matches!(e, Experiment::E1 | Experiment::E2)
-                    || (e == Experiment::E4 && self.e4_detection_unroll) =>
-            {
+            (ModelKind::Lstm, _, _) if self.unrolls_as_detection(e) => {
                 self.detection_lstm_iterations.unwrap_or(self.iterations)
             }
             _ => self.iterations,
         }
+    }
+
+    /// Whether the LSTM-CNN of experiment `e` trains on the detection unroll (`unroll[0]`,
+    /// `detection_lstm_iterations`): E1's and E2's, and E4's with `e4_detection_unroll`.
+    fn unrolls_as_detection(&self, e: Experiment) -> bool {
+        matches!(e, Experiment::E1 | Experiment::E2)
+            || (e == Experiment::E4 && self.e4_detection_unroll)
     }
 
     /// Whether experiment `e` starts from weights of E1's runs.
@@ -704,13 +708,12 @@ fn start_changed(run_dir: &Path, init: &Path) -> Result<Option<String>> {
     let Some(first) = first_checkpoint(run_dir) else {
         return Ok(None);
     };
-    let now = InitRecord::of(init)?;
     match InitRecord::read(run_dir)? {
-        Some(then) => Ok((then.sha256 != now.sha256)
+        Some(then) => Ok((then.sha256 != InitRecord::of(init)?.sha256)
             .then(|| "holds other weights than it was trained from (init.json)".to_string())),
         None => {
             let written = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
-            let (start, own) = (written(&now.weights), written(&first));
+            let (start, own) = (written(&init_file(init)?), written(&first));
             Ok(match (start, own) {
                 (Some(s), Some(o)) if s > o => {
                     Some("was written after it (no init.json, judged by modification time)".into())
