@@ -14,7 +14,7 @@ use crate::metric::{bootstrap_difference, Accumulator};
 use crate::{Error, Result};
 
 /// What the 95 % interval of `B - A` says.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Verdict {
     /// The whole interval is above 0: B beats A.

@@ -3,6 +3,7 @@
 //! `pr.svg` and `pr.png`), heatmap videos and qualitative grids.
 
 pub mod compare;
+pub mod cross_engine;
 pub mod edt;
 pub mod evaluation;
 pub mod experiment;

@@ -529,6 +529,46 @@ fn small(frames: [usize; 2]) -> RenderConfig {
 }
 
 #[test]
+fn an_exported_sequence_has_one_scene_per_frame_and_its_first_is_the_single_export() {
+    let dir = tempfile::tempdir().unwrap();
+    let sim = dir.path().join("sim");
+    tiny_sim(&sim);
+    let cfg = small([2, 5]);
+    let seq = dir.path().join("scenes");
+    assert_eq!(
+        liquids_render::sequence::export_sequence(&sim, &cfg, &seq).unwrap(),
+        3
+    );
+    let mut names: Vec<String> = std::fs::read_dir(&seq)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["000002", "000003", "000004"]);
+    let one = dir.path().join("one");
+    liquids_render::sequence::export_scene(&sim, &cfg, &one).unwrap();
+    for f in [
+        "scene.json",
+        "cup.ply",
+        "bowl.ply",
+        "table.ply",
+        "liquid.ply",
+        "bg.png",
+    ] {
+        assert_eq!(
+            std::fs::read(one.join(f)).unwrap(),
+            std::fs::read(seq.join("000002").join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    // The cup moves between frames: the exported meshes follow its pose.
+    assert_ne!(
+        std::fs::read(seq.join("000002/cup.ply")).unwrap(),
+        std::fs::read(seq.join("000004/cup.ply")).unwrap()
+    );
+}
+
+#[test]
 fn a_sequence_is_complete_deterministic_resumable_and_refuses_bad_input() {
     let dir = tempfile::tempdir().unwrap();
     let sim = dir.path().join("sim");

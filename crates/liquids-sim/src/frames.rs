@@ -291,9 +291,187 @@ pub fn write_ply(path: &Path, frame: &Frame) -> Result<()> {
     Ok(())
 }
 
+/// Reads a PLY point cloud: the `vertex` element's `x y z` and, when all three are there,
+/// `vx vy vz` (other properties are skipped), in `ascii 1.0` or `binary_little_endian 1.0`,
+/// each property a float, double, char, uchar, short, ushort, int or uint, as written by
+/// [`write_ply`], SPlisHSPlasH, Houdini or ParaView. The `vertex` element must come first.
+///
+/// Hand-written: the PLY crates parse a file into maps of dynamic values per vertex, which
+/// for the 10^4 particles of a frame costs more than the frame's simulation import should;
+/// this reads the one element a point cloud has, straight into positions.
+pub fn read_ply(path: &Path) -> Result<Frame> {
+    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    let bad = |what: String| Error::Format {
+        path: path.to_path_buf(),
+        what,
+    };
+    let end = bytes
+        .windows(11)
+        .position(|w| w == b"end_header\n")
+        .ok_or_else(|| bad("not a PLY file: no end_header".into()))?;
+    let header =
+        std::str::from_utf8(&bytes[..end]).map_err(|_| bad("header is not text".into()))?;
+    let mut lines = header.lines();
+    if lines.next().map(str::trim) != Some("ply") {
+        return Err(bad("not a PLY file: no \"ply\" line".into()));
+    }
+    let (mut binary, mut count, mut props, mut in_vertex) = (None, None, Vec::new(), false);
+    for line in lines {
+        let w: Vec<&str> = line.split_whitespace().collect();
+        match w.as_slice() {
+            ["format", "ascii", _] => binary = Some(false),
+            ["format", "binary_little_endian", _] => binary = Some(true),
+            ["format", f, _] => return Err(bad(format!("PLY format {f} is not supported"))),
+            ["element", "vertex", n] => {
+                if count.is_some() || !props.is_empty() {
+                    return Err(bad("more than one vertex element".into()));
+                }
+                count = Some(
+                    n.parse::<usize>()
+                        .map_err(|_| bad(format!("vertex count {n:?}")))?,
+                );
+                in_vertex = true;
+            }
+            ["element", ..] => {
+                if count.is_none() {
+                    return Err(bad("the vertex element must come first".into()));
+                }
+                in_vertex = false;
+            }
+            ["property", "list", ..] if in_vertex => {
+                return Err(bad("list properties of vertices are not supported".into()))
+            }
+            ["property", ty, name] if in_vertex => {
+                let size = match *ty {
+                    "char" | "uchar" | "int8" | "uint8" => 1,
+                    "short" | "ushort" | "int16" | "uint16" => 2,
+                    "int" | "uint" | "float" | "int32" | "uint32" | "float32" => 4,
+                    "double" | "float64" => 8,
+                    _ => return Err(bad(format!("property type {ty} is not supported"))),
+                };
+                props.push((ty.to_string(), name.to_string(), size));
+            }
+            _ => {}
+        }
+    }
+    let binary = binary.ok_or_else(|| bad("no format line".into()))?;
+    let n = count.ok_or_else(|| bad("no vertex element".into()))?;
+    let at = |name: &str| props.iter().position(|p| p.1 == name);
+    let [Some(ix), Some(iy), Some(iz)] = [at("x"), at("y"), at("z")] else {
+        return Err(bad("the vertices have no x, y and z".into()));
+    };
+    let vel = match [at("vx"), at("vy"), at("vz")] {
+        [Some(a), Some(b), Some(c)] => Some([a, b, c]),
+        _ => None,
+    };
+    let mut values = vec![0.0f64; props.len()];
+    let mut frame = Frame {
+        positions: Vec::with_capacity(n),
+        velocities: Vec::with_capacity(if vel.is_some() { n } else { 0 }),
+    };
+    let body = &bytes[end + 11..];
+    let stride: usize = props.iter().map(|p| p.2).sum();
+    let mut words = (!binary).then(|| {
+        std::str::from_utf8(body)
+            .map(|t| t.split_ascii_whitespace())
+            .map_err(|_| bad("ASCII body is not text".into()))
+    });
+    for i in 0..n {
+        if let Some(words) = &mut words {
+            let words = words.as_mut().map_err(|e| bad(e.to_string()))?;
+            for v in values.iter_mut() {
+                let w = words
+                    .next()
+                    .ok_or_else(|| bad(format!("vertex {i} is cut short")))?;
+                *v = w
+                    .parse()
+                    .map_err(|_| bad(format!("vertex {i}: {w:?} is not a number")))?;
+            }
+        } else {
+            let rec = body.get(i * stride..(i + 1) * stride).ok_or_else(|| {
+                bad(format!(
+                    "{n} vertices announced, the file ends at vertex {i}"
+                ))
+            })?;
+            let mut o = 0;
+            for (v, (ty, _, size)) in values.iter_mut().zip(&props) {
+                let b = &rec[o..o + size];
+                *v = match ty.as_str() {
+                    "char" | "int8" => b[0] as i8 as f64,
+                    "uchar" | "uint8" => b[0] as f64,
+                    "short" | "int16" => i16::from_le_bytes([b[0], b[1]]) as f64,
+                    "ushort" | "uint16" => u16::from_le_bytes([b[0], b[1]]) as f64,
+                    "int" | "int32" => i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
+                    "uint" | "uint32" => u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
+                    "float" | "float32" => f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
+                    _ => f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]),
+                };
+                o += size;
+            }
+        }
+        let v3 =
+            |[a, b, c]: [usize; 3]| Vec3::new(values[a] as f32, values[b] as f32, values[c] as f32);
+        let p = v3([ix, iy, iz]);
+        if !p.is_finite() {
+            return Err(bad(format!("vertex {i} is not finite")));
+        }
+        frame.positions.push(p);
+        if let Some(ids) = vel {
+            frame.velocities.push(v3(ids));
+        }
+    }
+    Ok(frame)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_ply_point_cloud_reads_back_in_binary_and_in_ascii() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = Frame {
+            positions: vec![Vec3::new(0.1, -0.2, 0.3), Vec3::new(1.0, 2.0, 3.0)],
+            velocities: vec![Vec3::new(0.0, 0.5, -1.0), Vec3::ZERO],
+        };
+        let bin = dir.path().join("a.ply");
+        write_ply(&bin, &f).unwrap();
+        assert_eq!(read_ply(&bin).unwrap(), f);
+        let ascii = dir.path().join("b.ply");
+        std::fs::write(
+            &ascii,
+            "ply\nformat ascii 1.0\nelement vertex 2\nproperty double z\nproperty float x\nproperty uchar id\nproperty float y\nelement face 0\nproperty list uchar int vertex_indices\nend_header\n3 1 7 2\n-1.5 0.25 8 0\n",
+        )
+        .unwrap();
+        let g = read_ply(&ascii).unwrap();
+        assert_eq!(
+            g.positions,
+            vec![Vec3::new(1.0, 2.0, 3.0), Vec3::new(0.25, 0.0, -1.5)]
+        );
+        assert!(g.velocities.is_empty());
+    }
+
+    #[test]
+    fn a_ply_that_is_cut_short_or_has_no_positions_is_refused_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("c.ply");
+        let f = Frame {
+            positions: vec![Vec3::ONE; 3],
+            velocities: vec![],
+        };
+        write_ply(&p, &f).unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &bytes[..bytes.len() - 4]).unwrap();
+        let e = read_ply(&p).unwrap_err().to_string();
+        assert!(e.contains("c.ply") && e.contains("ends at vertex 2"), "{e}");
+        std::fs::write(
+            &p,
+            "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n",
+        )
+        .unwrap();
+        let e = read_ply(&p).unwrap_err().to_string();
+        assert!(e.contains("no x, y and z"), "{e}");
+    }
 
     #[test]
     fn frames_round_trip_within_quantisation() {

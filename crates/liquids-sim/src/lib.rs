@@ -8,6 +8,8 @@
 //! - [`config`]: what determines a simulation ([`SimConfig`], [`Preset`]) and its figures;
 //! - [`pour`]: a pouring scene from `liquids-scene` simulated end to end ([`simulate`]);
 //! - [`controlled`]: the same scene with the tilt set frame by frame by a controller;
+//! - [`foreign`]: pours simulated by other solvers: the request they are given and the import
+//!   of their frames into a simulation directory;
 //! - [`sim_dir`]: the simulation directory's documents (`sim.json`, `poses.json`), readers and
 //!   writers;
 //! - [`frames`]: the particle-frame file format and its reader;
@@ -26,6 +28,7 @@ pub mod csf;
 pub mod dam_break;
 pub mod droplet;
 pub mod files;
+pub mod foreign;
 pub mod frames;
 pub mod kernel;
 pub mod neighbors;

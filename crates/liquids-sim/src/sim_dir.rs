@@ -12,7 +12,7 @@
 //! ```
 //!
 //! This module owns `sim.json`, `poses.json` and `timing.json`; [`crate::frames`] owns
-//! `particles.lqp`. Every other crate reads a simulation directory through them.
+//! `particles.lqp`; [`crate::foreign`] owns the request to a foreign solver and its output. Every other crate reads a simulation directory through them.
 
 use std::path::Path;
 
@@ -41,6 +41,10 @@ pub struct SimMeta {
     pub files: Files,
     /// Quality figures.
     pub quality: SimReport,
+    /// Set when another solver made the frames and they were imported
+    /// ([`crate::foreign`]); absent for ours.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub imported: Option<crate::foreign::Imported>,
 }
 
 /// Scene geometry derived from the configuration, recorded for later stages.
@@ -135,6 +139,18 @@ pub fn write_outputs(
     geometry: Geometry,
     report: &SimReport,
 ) -> Result<()> {
+    write_outputs_of(dir, cfg, poses, geometry, report, None)
+}
+
+/// [`write_outputs`] of frames that `imported` names the solver of.
+pub(crate) fn write_outputs_of(
+    dir: &Path,
+    cfg: &SimConfig,
+    poses: &PosesFile,
+    geometry: Geometry,
+    report: &SimReport,
+    imported: Option<&crate::foreign::Imported>,
+) -> Result<()> {
     let poses_path = dir.join("poses.json");
     write_json(&poses_path, poses)?;
     let meta = SimMeta {
@@ -149,6 +165,7 @@ pub fn write_outputs(
             ply: cfg.export_ply.then(|| "ply".into()),
         },
         quality: report.clone(),
+        imported: imported.cloned(),
     };
     let timing_path = dir.join("timing.json");
     let timing = SimTiming {

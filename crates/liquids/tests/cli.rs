@@ -81,6 +81,53 @@ fn unknown_names_list_the_valid_ones() {
 }
 
 #[test]
+fn cross_engine_without_its_peers_says_how_to_install_them_and_writes_nothing() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("xe");
+    let o = liquids(
+        &[
+            "bench",
+            "cross-engine",
+            "--network",
+            "e1-cnn=runs/e1-cnn",
+            "--dataset",
+            "dataset",
+            "--python",
+            "/nonexistent/bin/python",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("mitsuba") && e.contains("setup.sh") && e.contains("/nonexistent/bin/python"),
+        "{e}"
+    );
+    assert!(
+        !out.exists(),
+        "nothing is written before the peers are found"
+    );
+    let o = liquids(
+        &[
+            "bench",
+            "cross-engine",
+            "--network",
+            "nameless",
+            "--out",
+            "x",
+        ],
+        None,
+    );
+    assert!(
+        stderr(&o).contains("expected NAME=RUN_DIR"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
 fn bad_fill_duration_and_output_give_one_clear_error() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("s");

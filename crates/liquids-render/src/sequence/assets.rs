@@ -181,58 +181,79 @@ pub(super) fn open_sim(sim_dir: &Path, cfg: &RenderConfig) -> Result<SimInput> {
 
 /// Writes the scene of the first frame of `cfg.frames` into `dir` (see [`crate::export`]).
 pub fn export_scene(sim_dir: &Path, cfg: &RenderConfig, dir: &Path) -> Result<()> {
+    export_frames(sim_dir, cfg, &mut |_| dir.to_path_buf(), true).map(|_| ())
+}
+
+/// Writes the scene of every frame `k` of `cfg.frames` into `dir/kkkkkk/` (six digits, as
+/// the sequence directory names its frames), the background video advancing as it does in
+/// the rendered sequence, for renderers that take one scene at a time. Returns the frames
+/// written.
+pub fn export_sequence(sim_dir: &Path, cfg: &RenderConfig, dir: &Path) -> Result<usize> {
+    export_frames(sim_dir, cfg, &mut |k| dir.join(format!("{k:06}")), false)
+}
+
+fn export_frames(
+    sim_dir: &Path,
+    cfg: &RenderConfig,
+    dir_of: &mut dyn FnMut(usize) -> std::path::PathBuf,
+    first_only: bool,
+) -> Result<usize> {
     cfg.validate()?;
     let SimInput {
         sim,
         poses,
         mut reader,
         first,
-        ..
+        end,
     } = open_sim(sim_dir, cfg)?;
+    let end = if first_only { first + 1 } else { end };
     let scene = Scene::new(sim.config.scene)?;
     let camera = cfg.view.camera(scene.focus(), cfg.width, cfg.height);
-    let frame = reader.frame(first).map_err(sim_err(sim_dir))?;
-    let liquid = if cfg.liquid {
-        Some(surface::reconstruct(
-            &frame.positions,
-            sim.config.solver.spacing,
-            &cfg.surface,
-        )?)
-    } else {
-        None
-    };
     let env = load_environment(cfg)?;
-    let bg = Video::open(
+    let video = Video::open(
         &cfg.background,
-        1,
+        end - first,
         &camera,
         scene.focus(),
         (&cfg.env, &env),
         &cfg.panorama_options(),
-    )?
-    .frame(0, poses.fps as f32)?;
-    let plane = BackgroundPlane::behind(&camera, scene.focus(), PLANE_BEHIND, bg);
+    )?;
     let (cup, bowl) = (
         scene.source.mesh(cfg.mesh_segments),
         scene.target.mesh(cfg.mesh_segments),
     );
     let table = scene.table.mesh();
-    let p = &poses.frames[first];
-    crate::export::write_scene(
-        dir,
-        &crate::export::ExportMeshes {
-            cup: (&cup, p.source),
-            bowl: (&bowl, p.target),
-            table: &table,
-            liquid: liquid.as_ref(),
-        },
-        &camera,
-        scene.focus(),
-        &default_lights(),
-        cfg.ior,
-        &env,
-        &plane,
-    )
+    for k in first..end {
+        let frame = reader.frame(k).map_err(sim_err(sim_dir))?;
+        let liquid = if cfg.liquid {
+            Some(surface::reconstruct(
+                &frame.positions,
+                sim.config.solver.spacing,
+                &cfg.surface,
+            )?)
+        } else {
+            None
+        };
+        let bg = video.frame(k - first, poses.fps as f32)?;
+        let plane = BackgroundPlane::behind(&camera, scene.focus(), PLANE_BEHIND, bg);
+        let p = &poses.frames[k];
+        crate::export::write_scene(
+            &dir_of(k),
+            &crate::export::ExportMeshes {
+                cup: (&cup, p.source),
+                bowl: (&bowl, p.target),
+                table: &table,
+                liquid: liquid.as_ref(),
+            },
+            &camera,
+            scene.focus(),
+            &default_lights(),
+            cfg.ior,
+            &env,
+            &plane,
+        )?;
+    }
+    Ok(end - first)
 }
 
 pub(super) fn sim_err(dir: &Path) -> impl FnOnce(liquids_sim::Error) -> Error + '_ {

@@ -28,7 +28,7 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-pub use assets::{export_scene, SceneAssets};
+pub use assets::{export_scene, export_sequence, SceneAssets};
 use assets::{open_sim, sim_err, SimInput};
 pub use config::{parse_frames, parse_reflectivity, parse_size, RenderConfig};
 pub use live::{LiveRenderer, LiveTiming};

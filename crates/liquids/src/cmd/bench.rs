@@ -57,6 +57,12 @@ enum Command {
         #[arg(long)]
         smoothing: Option<f32>,
     },
+    /// The cross-engine benchmark: held-out pours simulated by SPlisHSPlasH and rendered by
+    /// Mitsuba 3 (engines nobody here wrote), labelled exactly in our convention, scored for
+    /// every network in a 2x2 of solver x renderer (best F1 at slack 2, 95 % intervals);
+    /// DIR/results.json, DIR/REPORT.md, DIR/grid-<task>.png. Resumable. The peers run in the Python
+    /// that `bench/peer/cross-engine/setup.sh` makes.
+    CrossEngine(CrossEngineArgs),
     /// Frames per second the training readers deliver from a dataset.
     Read {
         /// The dataset directory.
@@ -68,6 +74,125 @@ enum Command {
         #[arg(long, default_value_t = 200)]
         items: usize,
     },
+}
+
+#[derive(Parser)]
+struct CrossEngineArgs {
+    /// An experiment directory (`liquids experiment --out`): its networks (runs/<name>), their
+    /// in-domain evaluations (eval/<name>) and, unless --dataset, its dataset.
+    #[arg(long, required_unless_present = "network")]
+    experiment: Option<PathBuf>,
+    /// A network to score, NAME=RUN_DIR (repeatable; with --experiment, instead of its runs).
+    #[arg(long, value_parser = parse_network)]
+    network: Vec<(String, PathBuf)>,
+    /// The dataset whose held-out (E1 test) sequences are the scenes.
+    #[arg(long)]
+    dataset: Option<PathBuf>,
+    /// Held-out sequences to take, round-robin over the test simulations.
+    #[arg(long, default_value_t = 8)]
+    sequences: usize,
+    /// Mitsuba's samples per pixel.
+    #[arg(long, default_value_t = 16)]
+    spp: u32,
+    /// The Python with mitsuba and pysplishsplash [default: $LIQUIDS_PEER_PYTHON, else
+    /// /var/tmp/liquids-peers/bin/python, where setup.sh puts them].
+    #[arg(long)]
+    python: Option<PathBuf>,
+    /// The peer scripts' folder [default: bench/peer/cross-engine of this source tree].
+    #[arg(long)]
+    peers: Option<PathBuf>,
+    /// Threads of the foreign solver.
+    #[arg(long, default_value_t = 2)]
+    solver_threads: usize,
+    /// Bootstrap resamples of the sequences for the intervals.
+    #[arg(long, default_value_t = 1000)]
+    resamples: usize,
+    /// Seed of the resamples and of Mitsuba's sampler and palette.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+fn parse_network(s: &str) -> std::result::Result<(String, PathBuf), String> {
+    match s.split_once('=') {
+        Some((n, p)) if !n.is_empty() && !p.is_empty() => Ok((n.to_string(), PathBuf::from(p))),
+        _ => Err(format!("{s:?}: expected NAME=RUN_DIR")),
+    }
+}
+
+/// The networks of an experiment directory: every run under `runs/` that has a checkpoint,
+/// in name order, with its evaluation's summary.
+fn experiment_networks(dir: &std::path::Path) -> Result<Vec<liquids_eval::cross_engine::Network>> {
+    let runs = dir.join("runs");
+    let mut names: Vec<String> = std::fs::read_dir(&runs)
+        .with_context(|| format!("reading {}", runs.display()))?
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().join("config.json").is_file())
+        .filter(|e| liquids_nets::training::latest_checkpoint(&e.path()).is_ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    anyhow::ensure!(!names.is_empty(), "{}: no trained runs", runs.display());
+    Ok(names
+        .into_iter()
+        .map(|n| {
+            let summary = dir.join("eval").join(&n).join("summary.json");
+            liquids_eval::cross_engine::Network {
+                run: runs.join(&n),
+                in_domain: summary.is_file().then_some(summary),
+                name: n,
+            }
+        })
+        .collect())
+}
+
+/// `liquids bench cross-engine`.
+fn cross_engine(a: CrossEngineArgs, quiet: bool) -> Result<()> {
+    let mut networks = match (&a.experiment, a.network.is_empty()) {
+        (Some(e), true) => experiment_networks(e)?,
+        _ => Vec::new(),
+    };
+    for (name, run) in &a.network {
+        networks.push(liquids_eval::cross_engine::Network {
+            name: name.clone(),
+            run: run.clone(),
+            in_domain: None,
+        });
+    }
+    let dataset = match (&a.dataset, &a.experiment) {
+        (Some(d), _) => d.clone(),
+        (None, Some(e)) => e.join("dataset"),
+        (None, None) => anyhow::bail!("give --dataset (or --experiment, whose dataset is used)"),
+    };
+    let python = a.python.clone().unwrap_or_else(|| {
+        std::env::var_os("LIQUIDS_PEER_PYTHON")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| PathBuf::from("/var/tmp/liquids-peers/bin/python"))
+    });
+    let peers = a.peers.clone().unwrap_or_else(|| {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../bench/peer/cross-engine")
+    });
+    let mut cfg =
+        liquids_eval::cross_engine::CrossEngineConfig::new(dataset, networks, python, peers);
+    cfg.sequences = a.sequences;
+    cfg.spp = a.spp;
+    cfg.solver_threads = a.solver_threads;
+    cfg.resamples = a.resamples;
+    cfg.seed = a.seed;
+    let dev = super::train::device("flex")?;
+    let started = Instant::now();
+    let r = liquids_eval::cross_engine::run(&cfg, &a.out, &dev, &mut |p| {
+        let liquids_eval::cross_engine::Progress::Stage(s) = p;
+        if !quiet {
+            eprintln!("[{:>6.0} s] {s}", started.elapsed().as_secs_f64());
+        }
+    })
+    .with_context(|| format!("cross-engine benchmark into {}", a.out.display()))?;
+    print!("{}", liquids_eval::cross_engine::report(&r));
+    println!("-> {}", a.out.join("results.json").display());
+    Ok(())
 }
 
 /// `liquids bench topology`.
@@ -231,8 +356,9 @@ fn nets(device: &str) -> Result<()> {
     Ok(())
 }
 
-pub fn run(a: Args, _quiet: bool) -> Result<()> {
+pub fn run(a: Args, quiet: bool) -> Result<()> {
     match a.command {
+        Command::CrossEngine(c) => cross_engine(c, quiet),
         Command::Nets { device } => nets(&device),
         Command::Eval { labels, frames } => {
             use liquids_eval::score::{read_truth, Target};

@@ -1,0 +1,1094 @@
+//! The cross-engine benchmark: held-out pours simulated and rendered by engines nobody here
+//! wrote, scored like our own test sets.
+//!
+//! The scenes are held-out sequences of a dataset (E1 test sequences with liquid, from its
+//! test simulations, spread over them). Each is made four ways, a 2x2 of solver x renderer:
+//!
+//! | cell | solver | renderer |
+//! |---|---|---|
+//! | `ours-ours` | ours (the dataset's simulation) | ours |
+//! | `ours-mitsuba` | ours | Mitsuba 3's path tracer, on the scene we export |
+//! | `sph-ours` | SPlisHSPlasH (DFSPH), the containers moved as kinematic boundaries | ours |
+//! | `sph-mitsuba` | SPlisHSPlasH | Mitsuba 3 |
+//!
+//! Labels are always ours, of the geometry the frame shows (the renderer's label pass of
+//! that simulation, so they are exact for either renderer). Each cell is a dataset directory
+//! that `liquids eval --dataset`, `liquids predict` and the Python readers take like any
+//! other:
+//!
+//! ```text
+//! DIR/config.json            the resolved configuration
+//! DIR/scenes.json            the sequences chosen, with their simulations
+//! DIR/foreign/<sim>/request  what SPlisHSPlasH is asked (liquids_sim::foreign)
+//! DIR/foreign/<sim>/solver   what it wrote back (ply/, solver.json)
+//! DIR/foreign/<seq>-<cell>/  exported scenes and Mitsuba's frames (kept for resuming)
+//! DIR/cells/<cell>/          dataset.json, sequences/<id>/ (rgb/, labels/, depth/, meta.json;
+//!                            rgb-engine.json where Mitsuba made the colour), sims/<id>/ (sph)
+//! DIR/eval/<cell>/<network>/ each network's evaluation (summary.json, sequences.json, ...)
+//! DIR/results.json           the table: best F1 at slack 2 with 95 % intervals per network
+//!                            and cell, ratios to ours-ours, paired differences
+//! DIR/grid-<task>.png        per cell, frames with the heatmap of each network of the task
+//! DIR/REPORT.md              the same for people
+//! ```
+//!
+//! Every stage is skipped when its output is there, so an interrupted run resumes. The
+//! peers run as child processes of the Python given (`bench/peer/cross-engine/setup.sh`
+//! installs them); they are never a dependency of the product.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use burn::tensor::Device;
+use liquids_data::generate::{sequence_dir, sim_dir};
+use liquids_data::plan::{read_dataset_json, Splits};
+use liquids_data::{DatasetJson, Experiment, Part, SequenceEntry};
+use liquids_nets::training::Task;
+use liquids_render::sequence_dir::{frame_file, SequenceDir};
+use liquids_sim::foreign::{self, ForeignSettings};
+use serde::{Deserialize, Serialize};
+
+use crate::compare::Verdict;
+use crate::evaluation::{evaluate_into, read_sequences};
+use crate::grid::{compose_grid, read_selection};
+use crate::metric::{bootstrap, bootstrap_difference, Accumulator};
+use crate::qualitative::QualitativeOptions;
+use crate::visual::VideoEncoder;
+use crate::{write_atomic, write_json, write_png, Error, Result};
+
+/// The slack the table is given at (pixels).
+pub const SLACK: f64 = 2.0;
+
+/// The four cells, in table order.
+pub const CELLS: [Cell; 4] = [
+    Cell {
+        name: "ours-ours",
+        foreign_solver: false,
+        foreign_renderer: false,
+    },
+    Cell {
+        name: "ours-mitsuba",
+        foreign_solver: false,
+        foreign_renderer: true,
+    },
+    Cell {
+        name: "sph-ours",
+        foreign_solver: true,
+        foreign_renderer: false,
+    },
+    Cell {
+        name: "sph-mitsuba",
+        foreign_solver: true,
+        foreign_renderer: true,
+    },
+];
+
+/// One cell of the 2x2.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Cell {
+    /// Its directory name.
+    pub name: &'static str,
+    /// Simulated by SPlisHSPlasH.
+    pub foreign_solver: bool,
+    /// Rendered by Mitsuba 3.
+    pub foreign_renderer: bool,
+}
+
+impl Cell {
+    fn solver(&self) -> &'static str {
+        if self.foreign_solver {
+            "SPlisHSPlasH DFSPH"
+        } else {
+            "ours (PBF)"
+        }
+    }
+
+    fn renderer(&self) -> &'static str {
+        if self.foreign_renderer {
+            "Mitsuba 3 path tracer"
+        } else {
+            "ours"
+        }
+    }
+}
+
+/// A network to score: a name and its training run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Network {
+    /// Its name in the table (`e1-lstm`).
+    pub name: String,
+    /// Its run directory (latest checkpoint; its task from `config.json`).
+    pub run: PathBuf,
+    /// Its in-domain evaluation (`summary.json` of its test split), when known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub in_domain: Option<PathBuf>,
+}
+
+/// What the benchmark runs on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CrossEngineConfig {
+    /// The dataset whose held-out sequences are the scenes.
+    pub dataset: PathBuf,
+    /// Held-out sequences taken (E1 test sequences with liquid, round-robin over the test
+    /// simulations in id order).
+    pub sequences: usize,
+    /// The networks scored.
+    pub networks: Vec<Network>,
+    /// The Python that has `mitsuba` and `pysplishsplash` (see `bench/peer/cross-engine`).
+    pub python: PathBuf,
+    /// The folder of the peer scripts (`splishsplash_pour.py`, `mitsuba_sequence.py`).
+    pub peers: PathBuf,
+    /// Mitsuba's samples per pixel.
+    pub spp: u32,
+    /// What SPlisHSPlasH is asked for; `None`: water at the dataset's particle spacing
+    /// ([`ForeignSettings::water`]).
+    pub solver: Option<ForeignSettings>,
+    /// Threads of the foreign solver (OpenMP).
+    pub solver_threads: usize,
+    /// Bootstrap resamples of the test sequences for the intervals.
+    pub resamples: usize,
+    /// Seed of the resamples and of Mitsuba's sampler and palette.
+    pub seed: u64,
+}
+
+impl CrossEngineConfig {
+    /// The benchmark of `networks` on `dataset`: 8 sequences, 16 spp, 1000 resamples.
+    pub fn new(dataset: PathBuf, networks: Vec<Network>, python: PathBuf, peers: PathBuf) -> Self {
+        CrossEngineConfig {
+            dataset,
+            sequences: 8,
+            networks,
+            python,
+            peers,
+            spp: 16,
+            solver: None,
+            solver_threads: 2,
+            resamples: 1000,
+            seed: 0,
+        }
+    }
+}
+
+/// What the benchmark reports as it goes.
+#[derive(Clone, Debug)]
+pub enum Progress {
+    /// A stage began (what it does).
+    Stage(String),
+}
+
+/// One network in one cell.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CellScore {
+    /// The cell.
+    pub cell: String,
+    /// Test sequences scored.
+    pub sequences: usize,
+    /// Best F1 at [`SLACK`].
+    pub best_f1: Option<f64>,
+    /// Its 95 % bootstrap interval over the sequences.
+    pub best_f1_ci95: Option<[f64; 2]>,
+    /// Precision and recall at t = 0.5.
+    pub precision_recall_at_half: [Option<f64>; 2],
+    /// `best_f1 / ours-ours best_f1`.
+    pub ratio_to_ours: Option<f64>,
+    /// Paired 95 % interval of `F1(cell) - F1(ours-ours)` over the same scenes.
+    pub difference_to_ours_ci95: Option<[f64; 2]>,
+}
+
+/// A temporal network's margin over the CNN of the same experiment in one cell.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Margin {
+    /// The cell.
+    pub cell: String,
+    /// The temporal network.
+    pub network: String,
+    /// The CNN it is held against.
+    pub cnn: String,
+    /// `F1(network) - F1(cnn)`.
+    pub difference: Option<f64>,
+    /// Its paired 95 % interval.
+    pub ci95: Option<[f64; 2]>,
+    /// What the interval says.
+    pub verdict: Option<Verdict>,
+}
+
+/// One network's row.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NetworkResult {
+    /// Its name.
+    pub network: String,
+    /// Its task (`detection`, `tracking`, `both`).
+    pub task: String,
+    /// Its best F1 at [`SLACK`] on its own test split, when its evaluation was given.
+    pub in_domain_best_f1: Option<f64>,
+    /// Its score in each cell, in [`CELLS`] order.
+    pub cells: Vec<CellScore>,
+}
+
+/// `results.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Results {
+    /// Format.
+    pub format: String,
+    /// Slack of every figure (pixels).
+    pub slack: f64,
+    /// The scenes: sequence ids.
+    pub sequences: Vec<String>,
+    /// What made each cell.
+    pub cells: Vec<CellInfo>,
+    /// Per network.
+    pub networks: Vec<NetworkResult>,
+    /// Temporal networks against their CNN, per cell.
+    pub margins: Vec<Margin>,
+    /// The foreign solver's pours: per simulation, where the liquid ended (fractions).
+    pub foreign_pours: Vec<ForeignPour>,
+    /// The picture grids, one per task (`grid-detection.png`, ...).
+    pub grids: Vec<String>,
+    /// Wall time of this invocation (s).
+    pub seconds: f64,
+}
+
+/// What made one cell.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CellInfo {
+    /// Its name.
+    pub cell: String,
+    /// The solver.
+    pub solver: String,
+    /// The renderer.
+    pub renderer: String,
+}
+
+/// A foreign solver's pour compared with ours of the same scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ForeignPour {
+    /// Simulation id.
+    pub sim: String,
+    /// Particles.
+    pub particles: usize,
+    /// In the target at the last frame: ours, the foreign solver's.
+    pub in_target: [f64; 2],
+    /// Still in the source at the last frame: ours, the foreign solver's.
+    pub in_source: [f64; 2],
+    /// Particles ever more than a quarter spacing inside a wall (foreign).
+    pub leaked_particles: u64,
+    /// The foreign solver's wall time (s).
+    pub wall_time_s: f64,
+}
+
+/// Checks that `python` has both peers, before anything is written; the error says how to
+/// install them.
+pub fn check_peers(python: &Path, peers: &Path) -> Result<()> {
+    for script in ["splishsplash_pour.py", "mitsuba_sequence.py"] {
+        if !peers.join(script).is_file() {
+            return Err(Error::File {
+                path: peers.join(script),
+                what: "missing: --peers must name bench/peer/cross-engine of the repository".into(),
+            });
+        }
+    }
+    let out = Command::new(python)
+        .args([
+            "-c",
+            "import mitsuba, importlib.util as u; assert u.find_spec('pysplishsplash'), 'pysplishsplash'",
+        ])
+        .output();
+    let why = match out {
+        Ok(o) if o.status.success() => return Ok(()),
+        Ok(o) => String::from_utf8_lossy(&o.stderr)
+            .lines()
+            .last()
+            .unwrap_or("")
+            .to_string(),
+        Err(e) => e.to_string(),
+    };
+    Err(Error::File {
+        path: python.to_path_buf(),
+        what: format!(
+            "cannot import the peers mitsuba and pysplishsplash ({why}); install them with \
+             `bash {}/setup.sh` (a venv with `pip install mitsuba pysplishsplash numpy`) and \
+             give its python with --python",
+            peers.display()
+        ),
+    })
+}
+
+/// The held-out sequences: E1 test sequences with liquid from the dataset's test
+/// simulations, taken round-robin over those simulations in id order (each one's sequences
+/// in id order), `n` of them.
+pub fn choose(d: &DatasetJson, n: usize) -> Vec<SequenceEntry> {
+    let mut sims: Vec<&str> = d.test_sims.iter().map(String::as_str).collect();
+    sims.sort();
+    let mut per: Vec<Vec<&SequenceEntry>> = sims
+        .iter()
+        .map(|s| {
+            let mut v: Vec<&SequenceEntry> = d
+                .sequences
+                .iter()
+                .filter(|q| q.sim == *s && q.liquid && q.splits.e1 == Some(Part::Test))
+                .collect();
+            v.sort_by(|a, b| a.id.cmp(&b.id));
+            v
+        })
+        .collect();
+    let mut out = Vec::new();
+    let mut round = 0;
+    while out.len() < n && per.iter().any(|v| round < v.len()) {
+        for v in per.iter_mut() {
+            if out.len() < n && round < v.len() {
+                out.push(v[round].clone());
+            }
+        }
+        round += 1;
+    }
+    out.sort_by(|a, b| a.id.cmp(&b.id));
+    out
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
+    move |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn run_peer(python: &Path, script: &Path, args: &[&Path], extra: &[String]) -> Result<()> {
+    let mut cmd = Command::new(python);
+    cmd.arg(script).args(args).args(extra);
+    let status = cmd.status().map_err(io(python))?;
+    if !status.success() {
+        return Err(Error::File {
+            path: script.to_path_buf(),
+            what: format!("the peer failed ({status}): {cmd:?}"),
+        });
+    }
+    Ok(())
+}
+
+/// Runs the benchmark into `out`. Returns the results, also written to `out/results.json`.
+pub fn run(
+    cfg: &CrossEngineConfig,
+    out: &Path,
+    device: &Device,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Results> {
+    let started = Instant::now();
+    check_peers(&cfg.python, &cfg.peers)?;
+    if cfg.networks.is_empty() {
+        return Err(Error::File {
+            path: out.to_path_buf(),
+            what: "no networks to score".into(),
+        });
+    }
+    let mut nets = Vec::new();
+    for n in &cfg.networks {
+        let task = liquids_nets::training::read_config(&n.run)?.task;
+        let ckpt = liquids_nets::training::latest_checkpoint(&n.run)?.join("weights.safetensors");
+        nets.push((n, task, ckpt));
+    }
+    let d = read_dataset_json(&cfg.dataset)?;
+    let chosen = choose(&d, cfg.sequences);
+    if chosen.is_empty() {
+        return Err(Error::File {
+            path: cfg.dataset.join("dataset.json"),
+            what: "no E1 test sequence with liquid: the benchmark needs held-out scenes".into(),
+        });
+    }
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    write_json(&out.join("config.json"), cfg)?;
+    write_json(&out.join("scenes.json"), &chosen)?;
+    let mut sims: Vec<String> = chosen.iter().map(|s| s.sim.clone()).collect();
+    sims.sort();
+    sims.dedup();
+
+    // The foreign solver's pours, one per simulation, over the frames the sequences need.
+    let end = d.config.frames[1];
+    let mut pours = Vec::new();
+    for sim in &sims {
+        let entry = d
+            .sims
+            .iter()
+            .find(|s| &s.id == sim)
+            .ok_or_else(|| Error::File {
+                path: cfg.dataset.join("dataset.json"),
+                what: format!("unknown simulation {sim}"),
+            })?;
+        let base = out.join("foreign").join(sim);
+        let (request, solver) = (base.join("request"), base.join("solver"));
+        let imported = out.join("cells").join("sph-ours").join("sims").join(sim);
+        if !imported.join("sim.json").is_file() {
+            if !solver.join(foreign::SOLVER_FILE).is_file() {
+                progress(Progress::Stage(format!(
+                    "{sim}: SPlisHSPlasH pour, {end} frames"
+                )));
+                let settings = cfg
+                    .solver
+                    .clone()
+                    .unwrap_or_else(|| ForeignSettings::water(&entry.config));
+                foreign::write_request(&entry.config, end, &settings, &request)
+                    .map_err(|e| sim_err(&request, e))?;
+                run_peer(
+                    &cfg.python,
+                    &cfg.peers.join("splishsplash_pour.py"),
+                    &[&request, &solver],
+                    &["--threads".into(), cfg.solver_threads.to_string()],
+                )?;
+            }
+            progress(Progress::Stage(format!("{sim}: importing the pour")));
+            foreign::import(&entry.config, &request, &solver, &imported)
+                .map_err(|e| sim_err(&imported, e))?;
+        }
+        let theirs =
+            liquids_sim::sim_dir::read_meta(&imported).map_err(|e| sim_err(&imported, e))?;
+        let ours_dir = sim_dir(&cfg.dataset, sim);
+        let ours_end =
+            liquids_sim::volumes::read_or_measure(&ours_dir).map_err(|e| sim_err(&ours_dir, e))?;
+        // Ours over the same frames as theirs: the fractions at their last frame.
+        let at = |rows: &[liquids_sim::volumes::FrameVolumes], k: usize| {
+            rows.get(k.min(rows.len().saturating_sub(1))).map(|r| {
+                let all = r.source_ml + r.target_ml + r.table_ml + r.elsewhere_ml;
+                (r.target_ml / all.max(1e-12), r.source_ml / all.max(1e-12))
+            })
+        };
+        let theirs_rows =
+            liquids_sim::volumes::read(&imported).map_err(|e| sim_err(&imported, e))?;
+        let last = theirs_rows.len().saturating_sub(1);
+        let (ot, os) = at(&ours_end, last).unwrap_or((0.0, 0.0));
+        let (tt, ts) = at(&theirs_rows, last).unwrap_or((0.0, 0.0));
+        pours.push(ForeignPour {
+            sim: sim.clone(),
+            particles: theirs.quality.particles,
+            in_target: [ot, tt],
+            in_source: [os, ts],
+            leaked_particles: theirs.quality.leaks.particles_ever_inside,
+            wall_time_s: theirs.quality.wall_time_s,
+        });
+    }
+
+    // The four cells.
+    for cell in CELLS {
+        let root = out.join("cells").join(cell.name);
+        for s in &chosen {
+            let seq = sequence_dir(&root, &s.id);
+            if seq.join("meta.json").is_file() {
+                continue;
+            }
+            let sim = if cell.foreign_solver {
+                out.join("cells").join("sph-ours").join("sims").join(&s.sim)
+            } else {
+                sim_dir(&cfg.dataset, &s.sim)
+            };
+            let rcfg = s.render_config(&d.config);
+            if !cell.foreign_renderer {
+                progress(Progress::Stage(format!(
+                    "{}: {} (our renderer)",
+                    cell.name, s.id
+                )));
+                liquids_render::render_sequence(&sim, &seq, &rcfg, &mut |_, _| {})?;
+                continue;
+            }
+            // Mitsuba's colour over our labels of the same frames.
+            let ours_cell = if cell.foreign_solver {
+                "sph-ours"
+            } else {
+                "ours-ours"
+            };
+            let labelled = sequence_dir(&out.join("cells").join(ours_cell), &s.id);
+            let work = out.join("foreign").join(format!("{}-{}", s.id, cell.name));
+            let (scenes, rgb) = (work.join("scenes"), work.join("rgb"));
+            if !rgb.join("mitsuba.json").is_file() {
+                progress(Progress::Stage(format!(
+                    "{}: {} (Mitsuba 3, {} spp)",
+                    cell.name, s.id, cfg.spp
+                )));
+                if !scenes.join("done").is_file() {
+                    liquids_render::sequence::export_sequence(&sim, &rcfg, &scenes)?;
+                    write_atomic(&scenes.join("done"), b"")?;
+                }
+                let seed = cfg.seed.wrapping_add(seq_number(&s.id));
+                run_peer(
+                    &cfg.python,
+                    &cfg.peers.join("mitsuba_sequence.py"),
+                    &[&scenes, &rgb],
+                    &[
+                        "--spp".into(),
+                        cfg.spp.to_string(),
+                        "--seed".into(),
+                        seed.to_string(),
+                    ],
+                )?;
+            }
+            assemble(&labelled, &rgb, &seq)?;
+        }
+        write_cell_dataset(&d, &chosen, &sims, cell, &root, out)?;
+    }
+
+    // Every network in every cell.
+    let mut per: Vec<Vec<Vec<(String, Accumulator)>>> = Vec::new();
+    for (n, task, ckpt) in &nets {
+        let net = liquids_nets::checkpoint::load(ckpt, None, None, device)?;
+        let mut cells = Vec::new();
+        for cell in CELLS {
+            let dir = out.join("eval").join(cell.name).join(&n.name);
+            let seqs = match (read_sequences(&dir), read_selection(&dir)) {
+                (Some(s), Some(_)) if dir.join("summary.json").is_file() => s,
+                _ => {
+                    progress(Progress::Stage(format!(
+                        "scoring {} on {}",
+                        n.name, cell.name
+                    )));
+                    let title = crate::qualitative::display_name(net.config().kind);
+                    evaluate_into(
+                        &net,
+                        &out.join("cells").join(cell.name),
+                        Experiment::E1,
+                        *task,
+                        &crate::metric::DEFAULT_SLACKS,
+                        &dir,
+                        QualitativeOptions::new(Some(0), title),
+                        VideoEncoder::default(),
+                        device,
+                    )?
+                    .per_sequence
+                }
+            };
+            cells.push(seqs);
+        }
+        per.push(cells);
+    }
+
+    let mut results = tabulate(cfg, &chosen, &nets, &per, pours, started)?;
+    results.grids = write_grids(out, &nets)?;
+    write_json(&out.join("results.json"), &results)?;
+    write_atomic(&out.join("REPORT.md"), report(&results).as_bytes())?;
+    Ok(results)
+}
+
+fn sim_err(path: &Path, e: liquids_sim::Error) -> Error {
+    Error::File {
+        path: path.to_path_buf(),
+        what: e.to_string(),
+    }
+}
+
+/// A number from a sequence id's digits, to seed its Mitsuba palette and sampler.
+fn seq_number(id: &str) -> u64 {
+    id.bytes().filter(u8::is_ascii_digit).fold(0u64, |a, b| {
+        a.wrapping_mul(10).wrapping_add((b - b'0') as u64)
+    })
+}
+
+/// Assembles the sequence directory `seq` from `labelled` (our render of the same
+/// simulation: its labels, depth and meta.json) and Mitsuba's frames in `rgb`, staged.
+fn assemble(labelled: &Path, rgb: &Path, seq: &Path) -> Result<()> {
+    let staged = liquids_sim::files::Staged::begin(seq)?;
+    let fill = || -> Result<()> {
+        let t = staged.path();
+        let from = SequenceDir::new(labelled);
+        let to = SequenceDir::new(t);
+        let meta = liquids_render::sequence::RenderMeta::read(labelled)?;
+        let [first, end] = meta.frames;
+        for sub in ["rgb", "labels", "depth"] {
+            std::fs::create_dir_all(t.join(sub)).map_err(io(&t.join(sub)))?;
+        }
+        for k in first..end {
+            let m = rgb.join(frame_file(k));
+            if !m.is_file() {
+                return Err(Error::File {
+                    path: m,
+                    what: "Mitsuba did not render this frame".into(),
+                });
+            }
+            std::fs::copy(&m, to.rgb(k)).map_err(io(&m))?;
+            std::fs::copy(from.labels(k), to.labels(k)).map_err(io(&from.labels(k)))?;
+            std::fs::copy(from.depth(k), to.depth(k)).map_err(io(&from.depth(k)))?;
+        }
+        let info = rgb.join("mitsuba.json");
+        std::fs::copy(&info, t.join("rgb-engine.json")).map_err(io(&info))?;
+        std::fs::copy(from.meta(), to.meta()).map_err(io(&from.meta()))?;
+        Ok(())
+    };
+    let r = fill();
+    staged.finish(r, liquids_sim::files::Existing::ReplaceEmpty)
+}
+
+/// The cell's `dataset.json`: the dataset's configuration, the chosen sequences (each in the
+/// test part of every experiment: the cell is a test set only), their simulations.
+fn write_cell_dataset(
+    d: &DatasetJson,
+    chosen: &[SequenceEntry],
+    sims: &[String],
+    cell: Cell,
+    root: &Path,
+    out: &Path,
+) -> Result<()> {
+    let mut cd = d.clone();
+    let mut sim_entries = Vec::new();
+    for id in sims {
+        let mut e = d
+            .sims
+            .iter()
+            .find(|s| &s.id == id)
+            .cloned()
+            .ok_or_else(|| Error::File {
+                path: root.to_path_buf(),
+                what: format!("unknown simulation {id}"),
+            })?;
+        if cell.foreign_solver {
+            let dir = out.join("cells").join("sph-ours").join("sims").join(id);
+            e.config = liquids_sim::sim_dir::read_meta(&dir)
+                .map_err(|x| sim_err(&dir, x))?
+                .config;
+        }
+        sim_entries.push(e);
+    }
+    cd.sims = sim_entries;
+    cd.sequences = chosen
+        .iter()
+        .map(|s| SequenceEntry {
+            splits: Splits {
+                e1: Some(Part::Test),
+                e2: Some(Part::Test),
+                e3: Some(Part::Test),
+                e4: Some(Part::Test),
+            },
+            ..s.clone()
+        })
+        .collect();
+    cd.test_sims = sims.to_vec();
+    cd.splits_note = format!(
+        "Cross-engine benchmark cell {}: solver {}, renderer {}; the held-out sequences of {} \
+         (labels ours, of the same geometry). A test set only: never train on it.",
+        cell.name,
+        cell.solver(),
+        cell.renderer(),
+        d.config.name
+    );
+    write_json(&root.join("dataset.json"), &cd)
+}
+
+fn best_f1(acc: &[(String, Accumulator)]) -> (Option<f64>, [Option<f64>; 2]) {
+    let mut total: Option<Accumulator> = None;
+    for (_, a) in acc {
+        match &mut total {
+            Some(t) => t.merge(a),
+            None => total = Some(a.clone()),
+        }
+    }
+    let Some(t) = total else {
+        return (None, [None, None]);
+    };
+    t.counts
+        .iter()
+        .find(|c| c.slack == SLACK)
+        .map(|c| {
+            let s = c.summary();
+            (s.best_f1, [s.precision_at_half, s.recall_at_half])
+        })
+        .unwrap_or((None, [None, None]))
+}
+
+fn slack_index(acc: &[(String, Accumulator)]) -> usize {
+    acc.first()
+        .and_then(|(_, a)| a.counts.iter().position(|c| c.slack == SLACK))
+        .unwrap_or(0)
+}
+
+fn groups(acc: &[(String, Accumulator)]) -> Vec<Accumulator> {
+    acc.iter().map(|(_, a)| a.clone()).collect()
+}
+
+fn tabulate(
+    cfg: &CrossEngineConfig,
+    chosen: &[SequenceEntry],
+    nets: &[(&Network, Task, PathBuf)],
+    per: &[Vec<Vec<(String, Accumulator)>>],
+    foreign_pours: Vec<ForeignPour>,
+    started: Instant,
+) -> Result<Results> {
+    let mut networks = Vec::new();
+    for ((n, task, _), cells) in nets.iter().zip(per) {
+        let (ours_f1, _) = best_f1(&cells[0]);
+        let k = slack_index(&cells[0]);
+        let mut scores = Vec::new();
+        for (cell, acc) in CELLS.iter().zip(cells) {
+            let (f1, pr) = best_f1(acc);
+            let ci = bootstrap(&groups(acc), cfg.resamples, cfg.seed)
+                .into_iter()
+                .find(|i| i.slack == SLACK)
+                .and_then(|i| i.best_f1);
+            let diff = (cell.name != CELLS[0].name)
+                .then(|| {
+                    bootstrap_difference(
+                        &groups(acc),
+                        &groups(&cells[0]),
+                        k,
+                        true,
+                        cfg.resamples,
+                        cfg.seed,
+                    )
+                })
+                .flatten();
+            scores.push(CellScore {
+                cell: cell.name.into(),
+                sequences: acc.len(),
+                best_f1: f1,
+                best_f1_ci95: ci,
+                precision_recall_at_half: pr,
+                ratio_to_ours: match (f1, ours_f1) {
+                    (Some(a), Some(b)) if b > 0.0 => Some(a / b),
+                    _ => None,
+                },
+                difference_to_ours_ci95: diff,
+            });
+        }
+        let in_domain_best_f1 = n.in_domain.as_ref().and_then(|p| {
+            let text = std::fs::read_to_string(p).ok()?;
+            let s: crate::score::Summary = serde_json::from_str(&text).ok()?;
+            s.slacks.iter().find(|x| x.slack == SLACK)?.best_f1
+        });
+        networks.push(NetworkResult {
+            network: n.name.clone(),
+            task: task.name().into(),
+            in_domain_best_f1,
+            cells: scores,
+        });
+    }
+    // Temporal networks against the CNN of their experiment (`eN-cnn`), cell by cell.
+    let mut margins = Vec::new();
+    for (i, (n, task, _)) in nets.iter().enumerate() {
+        let Some((exp, kind)) = n.name.split_once('-') else {
+            continue;
+        };
+        if kind == "cnn" {
+            continue;
+        }
+        let cnn = format!("{exp}-cnn");
+        let Some(j) = nets.iter().position(|(m, t, _)| m.name == cnn && t == task) else {
+            continue;
+        };
+        for (c, cell) in CELLS.iter().enumerate() {
+            let (a, b) = (&per[i][c], &per[j][c]);
+            let k = slack_index(a);
+            let ci = bootstrap_difference(&groups(a), &groups(b), k, true, cfg.resamples, cfg.seed);
+            let difference = match (best_f1(a).0, best_f1(b).0) {
+                (Some(x), Some(y)) => Some(x - y),
+                _ => None,
+            };
+            margins.push(Margin {
+                cell: cell.name.into(),
+                network: n.name.clone(),
+                cnn: cnn.clone(),
+                difference,
+                ci95: ci,
+                verdict: ci.map(|[lo, hi]| Verdict::of(lo, hi)),
+            });
+        }
+    }
+    Ok(Results {
+        format: "liquids-cross-engine/1".into(),
+        slack: SLACK,
+        sequences: chosen.iter().map(|s| s.id.clone()).collect(),
+        cells: CELLS
+            .iter()
+            .map(|c| CellInfo {
+                cell: c.name.into(),
+                solver: c.solver().into(),
+                renderer: c.renderer().into(),
+            })
+            .collect(),
+        networks,
+        margins,
+        foreign_pours,
+        grids: Vec::new(),
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// The grids: for each task among the networks, `grid-<task>.png`: per cell, the first
+/// network of that task's first selected frames (its sequences' frames with the most
+/// liquid) with the heatmap of every network of the task, the cells stacked and titled.
+/// Returns the file names.
+fn write_grids(out: &Path, nets: &[(&Network, Task, PathBuf)]) -> Result<Vec<String>> {
+    let mut tasks: Vec<Task> = Vec::new();
+    for (_, t, _) in nets {
+        if !tasks.contains(t) {
+            tasks.push(*t);
+        }
+    }
+    let mut names = Vec::new();
+    for task in tasks {
+        let group: Vec<&Network> = nets.iter().filter(|n| n.1 == task).map(|n| n.0).collect();
+        let name = format!("grid-{}.png", task.name());
+        write_grid(out, task, &group, &out.join(&name))?;
+        names.push(name);
+    }
+    Ok(names)
+}
+
+fn write_grid(out: &Path, task: Task, nets: &[&Network], path: &Path) -> Result<()> {
+    let mut blocks = Vec::new();
+    for cell in CELLS {
+        let first = out.join("eval").join(cell.name).join(&nets[0].name);
+        let rows = read_selection(&first).ok_or_else(|| Error::File {
+            path: first.join("selected"),
+            what: "no selected frames".into(),
+        })?;
+        let rows: Vec<_> = rows.into_iter().filter(|r| r.liquid).take(2).collect();
+        let columns: Vec<(String, PathBuf)> = nets
+            .iter()
+            .map(|n| {
+                (
+                    n.name.clone(),
+                    out.join("eval")
+                        .join(cell.name)
+                        .join(&n.name)
+                        .join("selected"),
+                )
+            })
+            .collect();
+        let img = compose_grid(
+            &out.join("cells").join(cell.name),
+            task.truth(),
+            &rows,
+            &columns,
+        )?;
+        blocks.push((cell, img));
+    }
+    let head = 18u32;
+    let width = blocks.iter().map(|b| b.1.width()).max().unwrap_or(1);
+    let height: u32 = blocks.iter().map(|b| b.1.height() + head).sum();
+    let mut img = crate::raster::canvas(width, height, [255; 3]);
+    let mut y = 0u32;
+    for (cell, b) in &blocks {
+        let title = format!(
+            "{}: solver {}, renderer {}",
+            cell.name,
+            cell.solver(),
+            cell.renderer()
+        );
+        crate::raster::text(
+            &mut img,
+            6.0,
+            (y + 14) as f64,
+            &title,
+            crate::raster::Anchor::Start,
+            false,
+            [0; 3],
+        );
+        image::imageops::replace(&mut img, b, 0, (y + head) as i64);
+        y += b.height() + head;
+    }
+    write_png(&image::DynamicImage::ImageRgb8(img), path)
+}
+
+fn f3(v: Option<f64>) -> String {
+    v.map_or("-".into(), |x| format!("{x:.3}"))
+}
+
+fn ci(v: Option<[f64; 2]>) -> String {
+    v.map_or(String::new(), |[a, b]| format!(" ({a:.3} .. {b:.3})"))
+}
+
+/// `REPORT.md`.
+pub fn report(r: &Results) -> String {
+    let mut s = String::from("# Cross-engine benchmark\n\n");
+    s.push_str(&format!(
+        "Best F1 at slack {} px with 95 % intervals over the {} held-out sequences ({}); in \
+         brackets the ratio to the ours-ours cell. Labels are ours, of the geometry each frame \
+         shows.\n\n",
+        r.slack,
+        r.sequences.len(),
+        r.sequences.join(", ")
+    ));
+    s.push_str("| network | task | in-domain (its test split) |");
+    for c in &r.cells {
+        s.push_str(&format!(" {} |", c.cell));
+    }
+    s.push_str("\n|---|---|---|");
+    s.push_str(&"---|".repeat(r.cells.len()));
+    s.push('\n');
+    for n in &r.networks {
+        s.push_str(&format!(
+            "| {} | {} | {} |",
+            n.network,
+            n.task,
+            f3(n.in_domain_best_f1)
+        ));
+        for c in &n.cells {
+            let ratio = c
+                .ratio_to_ours
+                .filter(|_| c.cell != "ours-ours")
+                .map_or(String::new(), |x| format!(" [{x:.2}]"));
+            s.push_str(&format!(
+                " {}{}{} |",
+                f3(c.best_f1),
+                ci(c.best_f1_ci95),
+                ratio
+            ));
+        }
+        s.push('\n');
+    }
+    s.push_str("\nCells:\n\n");
+    for c in &r.cells {
+        s.push_str(&format!(
+            "- `{}`: solver {}, renderer {}\n",
+            c.cell, c.solver, c.renderer
+        ));
+    }
+    if !r.margins.is_empty() {
+        s.push_str(
+            "\nTemporal networks against their CNN (paired intervals of the difference):\n\n",
+        );
+        s.push_str("| cell | network | CNN | difference | 95 % interval | verdict |\n|---|---|---|---|---|---|\n");
+        for m in &r.margins {
+            s.push_str(&format!(
+                "| {} | {} | {} | {} |{} | {} |\n",
+                m.cell,
+                m.network,
+                m.cnn,
+                m.difference.map_or("-".into(), |x| format!("{x:+.3}")),
+                ci(m.ci95),
+                m.verdict.map_or("-", |v| v.words())
+            ));
+        }
+    }
+    s.push_str("\nThe foreign solver's pours (fraction of the liquid at the last frame, ours / SPlisHSPlasH's):\n\n| simulation | particles | in target | in source | leaked particles | SPlisHSPlasH s |\n|---|---|---|---|---|---|\n");
+    for p in &r.foreign_pours {
+        s.push_str(&format!(
+            "| {} | {} | {:.2} / {:.2} | {:.2} / {:.2} | {} | {:.0} |\n",
+            p.sim,
+            p.particles,
+            p.in_target[0],
+            p.in_target[1],
+            p.in_source[0],
+            p.in_source[1],
+            p.leaked_particles,
+            p.wall_time_s
+        ));
+    }
+    for g in &r.grids {
+        s.push_str(&format!("\n![{g}]({g})\n"));
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn entry(id: &str, sim: &str, liquid: bool, e1: Option<Part>) -> SequenceEntry {
+        let mut d = liquids_data::DatasetConfig::preset("quick").unwrap();
+        d.name = "t".into();
+        let plan = liquids_data::plan(&d).unwrap();
+        SequenceEntry {
+            id: id.into(),
+            sim: sim.into(),
+            liquid,
+            splits: Splits {
+                e1,
+                ..Splits::default()
+            },
+            ..plan.sequences[0].clone()
+        }
+    }
+
+    #[test]
+    fn the_scenes_are_held_out_sequences_with_liquid_taken_round_robin_over_test_sims() {
+        let mut d =
+            liquids_data::plan(&liquids_data::DatasetConfig::preset("quick").unwrap()).unwrap();
+        d.test_sims = vec!["b".into(), "a".into()];
+        d.sequences = vec![
+            entry("s1", "a", true, Some(Part::Test)),
+            entry("s2", "a", true, Some(Part::Test)),
+            entry("s3", "a", true, Some(Part::Test)),
+            entry("s4", "b", true, Some(Part::Test)),
+            entry("s5", "b", false, Some(Part::Test)),
+            entry("s6", "c", true, Some(Part::Train)),
+            entry("s7", "b", true, None),
+        ];
+        let ids = |v: Vec<SequenceEntry>| v.into_iter().map(|s| s.id).collect::<Vec<_>>();
+        assert_eq!(ids(choose(&d, 3)), ["s1", "s2", "s4"]);
+        assert_eq!(ids(choose(&d, 10)), ["s1", "s2", "s3", "s4"]);
+        assert!(choose(&d, 0).is_empty());
+    }
+
+    #[test]
+    fn a_python_without_the_peers_is_refused_with_how_to_install_them() {
+        let d = tempfile::tempdir().unwrap();
+        for s in ["splishsplash_pour.py", "mitsuba_sequence.py"] {
+            std::fs::write(d.path().join(s), "").unwrap();
+        }
+        let e = check_peers(Path::new("/nonexistent/python"), d.path())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("setup.sh") && e.contains("--python"), "{e}");
+        let e = check_peers(Path::new("python3"), &d.path().join("none"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("splishsplash_pour.py"), "{e}");
+    }
+
+    /// Counts of a sequence whose prediction finds `hit` of its 10 liquid pixels.
+    fn seq(id: &str, hit: usize) -> (String, Accumulator) {
+        let mut a = Accumulator::new(&crate::metric::DEFAULT_SLACKS);
+        let truth: Vec<bool> = (0..100).map(|i| i < 10).collect();
+        let prob: Vec<f32> = (0..100).map(|i| if i < hit { 0.9 } else { 0.0 }).collect();
+        a.add(&prob, &truth, 100, 1);
+        (id.into(), a)
+    }
+
+    #[test]
+    fn the_table_gives_ratios_to_our_cell_and_the_temporal_margin_per_cell() {
+        let mut cfg = CrossEngineConfig::new("d".into(), vec![], "py".into(), "peers".into());
+        cfg.resamples = 200;
+        let cnn = Network {
+            name: "e1-cnn".into(),
+            run: "r1".into(),
+            in_domain: None,
+        };
+        let lstm = Network {
+            name: "e1-lstm".into(),
+            ..cnn.clone()
+        };
+        let nets = [
+            (&cnn, Task::Detection, PathBuf::new()),
+            (&lstm, Task::Detection, PathBuf::new()),
+        ];
+        let cells = |hits: [usize; 4]| -> Vec<Vec<(String, Accumulator)>> {
+            hits.iter()
+                .map(|h| vec![seq("s1", *h), seq("s2", *h), seq("s3", *h)])
+                .collect()
+        };
+        let per = vec![cells([10, 5, 5, 2]), cells([10, 10, 8, 5])];
+        let r = tabulate(&cfg, &[], &nets, &per, vec![], Instant::now()).unwrap();
+        let c = &r.networks[0].cells;
+        assert_eq!(c[0].best_f1, Some(1.0));
+        assert_eq!(c[0].ratio_to_ours, Some(1.0));
+        assert!(c[0].difference_to_ours_ci95.is_none());
+        // 5 of 10 predicted, nothing false; at a slack of 2 px the truth's pixels 5 and 6
+        // are found too: recall 0.7, F1 = 1.4 / 1.7.
+        let f1 = 1.4 / 1.7;
+        assert!((c[1].best_f1.unwrap() - f1).abs() < 1e-9);
+        assert!((c[1].ratio_to_ours.unwrap() - f1).abs() < 1e-9);
+        let [lo, hi] = c[1].difference_to_ours_ci95.unwrap();
+        assert!(lo < 0.0 && hi < 0.0, "{lo} {hi}");
+        // The LSTM-CNN against the CNN: tied at home, ahead in every foreign cell.
+        let m: Vec<_> = r
+            .margins
+            .iter()
+            .map(|m| (m.cell.as_str(), m.verdict))
+            .collect();
+        assert_eq!(m[0], ("ours-ours", Some(Verdict::Tied)));
+        assert!(m[1..].iter().all(|x| x.1 == Some(Verdict::Held)), "{m:?}");
+        let text = report(&r);
+        assert!(text.contains("| e1-cnn | detection | - | 1.000"), "{text}");
+        assert!(text.contains("0.824") && text.contains("[0.82]"), "{text}");
+    }
+
+    #[test]
+    fn sequence_numbers_seed_from_their_digits() {
+        assert_eq!(seq_number("s000042"), 42);
+        assert_eq!(seq_number("pour"), 0);
+    }
+}
