@@ -1,7 +1,8 @@
-//! Label-preserving augmentation of training items: a left-right mirror and a colour jitter,
-//! drawn once per item and applied alike to each of its frames (a window or an unroll keeps
-//! one camera and one lighting), so that a network sees each training frame under more than
-//! one appearance. The draw depends on a seed and the item's position in the run only, so a
+//! Label-preserving augmentation of training items: a left-right mirror, a colour jitter and
+//! a sensor's blur and noise, drawn once per item and applied alike to each of its frames (a
+//! window or an unroll keeps one camera, one lighting and one sensor; the noise itself is new
+//! in every frame, as a camera's is), so that a network sees each training frame under more
+//! than one appearance. The draw depends on a seed and the item's position in the run only, so a
 //! run is the same whatever the thread count, and a resumed run draws what it would have.
 
 use rand::{Rng, SeedableRng};
@@ -26,7 +27,28 @@ pub struct Augment {
     /// and white balances. RGB inputs only; the segmented map of tracking is never jittered.
     #[serde(default)]
     pub colour: f32,
+    /// Sensor blur: the largest standard deviation (pixels) of a Gaussian blur whose sigma is
+    /// drawn uniform in `[0, blur]` per item (0 off, at most [`MAX_BLUR`]): defocus, motion and
+    /// a lens softer than our pinhole. RGB inputs only.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub blur: f32,
+    /// Sensor noise: the largest standard deviation (in units of the 0..1 intensity) of
+    /// additive Gaussian noise whose level is drawn uniform in `[0, noise]` per item and whose
+    /// values are drawn per pixel, channel and frame (0 off, at most [`MAX_NOISE`]): a camera's
+    /// read and shot noise, a path tracer's. Applied after the blur, then clamped to `[0, 1]`.
+    /// RGB inputs only.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub noise: f32,
 }
+
+fn is_zero(v: &f32) -> bool {
+    *v == 0.0
+}
+
+/// The most blur [`Augment::validate`] allows (pixels).
+pub const MAX_BLUR: f32 = 3.0;
+/// The most noise [`Augment::validate`] allows (intensity units).
+pub const MAX_NOISE: f32 = 0.2;
 
 /// The most colour jitter [`Augment::validate`] allows.
 pub const MAX_COLOUR_JITTER: f32 = 0.5;
@@ -37,12 +59,18 @@ struct Draw {
     flip: bool,
     gain: [f32; 3],
     offset: f32,
+    /// Gaussian blur sigma (pixels).
+    sigma: f32,
+    /// Noise standard deviation.
+    noise: f32,
+    /// Seed of the item's noise values.
+    noise_seed: u64,
 }
 
 impl Augment {
     /// True when it changes nothing.
     pub fn is_off(&self) -> bool {
-        !self.flip && self.colour == 0.0
+        !self.flip && self.colour == 0.0 && self.blur == 0.0 && self.noise == 0.0
     }
 
     /// Checks the values, naming the field.
@@ -53,6 +81,18 @@ impl Augment {
                 value: self.colour.to_string(),
                 why: format!("must be in [0, {MAX_COLOUR_JITTER}]"),
             });
+        }
+        for (name, v, max) in [
+            ("augment.blur", self.blur, MAX_BLUR),
+            ("augment.noise", self.noise, MAX_NOISE),
+        ] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(Error::BadValue {
+                    name,
+                    value: v.to_string(),
+                    why: format!("must be in [0, {max}]"),
+                });
+            }
         }
         Ok(())
     }
@@ -67,7 +107,21 @@ impl Augment {
             *g = 1.0 + j * (2.0 * rng.random::<f32>() - 1.0);
         }
         let offset = 0.5 * j * (2.0 * rng.random::<f32>() - 1.0);
-        Draw { flip, gain, offset }
+        // Drawn after the colour's, so a run without blur and noise draws as before.
+        let (mut sigma, mut noise, mut noise_seed) = (0.0, 0.0, 0);
+        if self.blur > 0.0 || self.noise > 0.0 {
+            sigma = self.blur * rng.random::<f32>();
+            noise = self.noise * rng.random::<f32>();
+            noise_seed = rng.random();
+        }
+        Draw {
+            flip,
+            gain,
+            offset,
+            sigma,
+            noise,
+            noise_seed,
+        }
     }
 
     /// Augments the frames of the item at `position` (the count of items the run consumed
@@ -77,6 +131,7 @@ impl Augment {
             return;
         }
         let d = self.draw(seed, position);
+        let mut noise = ChaCha8Rng::seed_from_u64(d.noise_seed);
         for s in frames {
             let (w, h) = (s.width as usize, s.height as usize);
             if d.flip {
@@ -94,6 +149,55 @@ impl Augment {
                     }
                 }
             }
+            if s.channels == 3 && d.sigma > 0.0 {
+                for plane in s.input.chunks_exact_mut(w * h) {
+                    gaussian_blur(plane, w, h, d.sigma);
+                }
+            }
+            if s.channels == 3 && d.noise > 0.0 {
+                for v in s.input.iter_mut() {
+                    *v = (*v + d.noise * standard_normal(&mut noise)).clamp(0.0, 1.0);
+                }
+            }
+        }
+    }
+}
+
+/// A standard normal draw (Box-Muller; one of the pair is used, so each value costs two
+/// uniform draws and the stream's use is simple to reproduce).
+fn standard_normal(rng: &mut ChaCha8Rng) -> f32 {
+    let u1 = 1.0 - rng.random::<f32>(); // (0, 1]
+    let u2 = rng.random::<f32>();
+    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+}
+
+/// Blurs a `w x h` plane in place by a Gaussian of `sigma` pixels (separable, truncated at
+/// 3 sigma, edges clamped).
+fn gaussian_blur(plane: &mut [f32], w: usize, h: usize, sigma: f32) {
+    let r = (3.0 * sigma).ceil() as isize;
+    let mut k: Vec<f32> = (-r..=r)
+        .map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let sum: f32 = k.iter().sum();
+    k.iter_mut().for_each(|x| *x /= sum);
+    let mut tmp = vec![0.0f32; w * h];
+    let clamp = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
+    for y in 0..h {
+        for x in 0..w {
+            tmp[y * w + x] = k
+                .iter()
+                .enumerate()
+                .map(|(j, kj)| kj * plane[y * w + clamp(x as isize + j as isize - r, w)])
+                .sum();
+        }
+    }
+    for y in 0..h {
+        for x in 0..w {
+            plane[y * w + x] = k
+                .iter()
+                .enumerate()
+                .map(|(j, kj)| kj * tmp[clamp(y as isize + j as isize - r, h) * w + x])
+                .sum();
         }
     }
 }
@@ -122,7 +226,7 @@ mod tests {
         assert_eq!(a[0], s);
         let flip = Augment {
             flip: true,
-            colour: 0.0,
+            ..Augment::default()
         };
         // Half the positions flip, and a flipped frame is the mirror, row by row.
         let mut flipped = 0;
@@ -144,8 +248,8 @@ mod tests {
     #[test]
     fn colour_jitter_keeps_the_range_and_labels_and_skips_the_segmented_map() {
         let aug = Augment {
-            flip: false,
             colour: 0.3,
+            ..Augment::default()
         };
         let s = sample(3);
         let mut v = vec![s.clone(), s.clone()];
@@ -168,12 +272,84 @@ mod tests {
     fn out_of_range_jitter_is_refused_by_name() {
         for bad in [-0.1, 0.6, f32::NAN] {
             let e = Augment {
-                flip: false,
                 colour: bad,
+                ..Augment::default()
             }
             .validate()
             .unwrap_err();
             assert!(e.to_string().contains("augment.colour"), "{e}");
         }
+        for (blur, noise, name) in [(3.5, 0.0, "augment.blur"), (0.0, -0.01, "augment.noise")] {
+            let e = Augment {
+                blur,
+                noise,
+                ..Augment::default()
+            }
+            .validate()
+            .unwrap_err();
+            assert!(e.to_string().contains(name), "{e}");
+        }
+    }
+
+    #[test]
+    fn sensor_blur_and_noise_change_only_colour_frames_and_are_drawn_from_the_position() {
+        let aug = Augment {
+            blur: 1.5,
+            noise: 0.05,
+            ..Augment::default()
+        };
+        let s = sample(3);
+        let mut v = vec![s.clone(), s.clone()];
+        aug.apply(&mut v, 1, 5);
+        assert_ne!(v[0].input, s.input);
+        assert!(v[0].input.iter().all(|x| (0.0..=1.0).contains(x)));
+        assert_eq!(v[0].target, s.target);
+        // The noise is new in each frame of an item; the whole item repeats for its position.
+        assert_ne!(v[0].input, v[1].input);
+        let mut again = vec![s.clone(), s.clone()];
+        aug.apply(&mut again, 1, 5);
+        assert_eq!(again, v);
+        let seg = sample(4);
+        let mut m = vec![seg.clone()];
+        aug.apply(&mut m, 1, 5);
+        assert_eq!(m[0], seg);
+        // A run without blur and noise draws its flips and colours as before they existed.
+        let old = Augment {
+            flip: true,
+            colour: 0.2,
+            ..Augment::default()
+        };
+        assert_eq!(old.draw(3, 9).noise_seed, 0);
+        assert_eq!(
+            serde_json::to_string(&old).unwrap(),
+            r#"{"flip":true,"colour":0.2}"#
+        );
+    }
+
+    #[test]
+    fn the_blur_keeps_a_flat_image_flat_and_spreads_a_point_by_its_sigma() {
+        let (w, h) = (21, 21);
+        let mut flat = vec![0.4f32; w * h];
+        gaussian_blur(&mut flat, w, h, 2.0);
+        assert!(flat.iter().all(|v| (v - 0.4).abs() < 1e-5));
+        let mut point = vec![0.0f32; w * h];
+        point[10 * w + 10] = 1.0;
+        gaussian_blur(&mut point, w, h, 2.0);
+        let total: f32 = point.iter().sum();
+        assert!((total - 1.0).abs() < 1e-4);
+        // The variance along x of the spread point is sigma^2 (truncation at 3 sigma aside).
+        let var: f32 = (0..w * h)
+            .map(|i| point[i] * ((i % w) as f32 - 10.0).powi(2))
+            .sum();
+        assert!((var - 4.0).abs() < 0.1, "{var}");
+        // A standard normal's moments.
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let xs: Vec<f32> = (0..20000).map(|_| standard_normal(&mut rng)).collect();
+        let mean = xs.iter().sum::<f32>() / xs.len() as f32;
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / xs.len() as f32;
+        assert!(
+            mean.abs() < 0.03 && (var - 1.0).abs() < 0.04,
+            "{mean} {var}"
+        );
     }
 }

@@ -270,6 +270,7 @@ impl ExperimentPreset {
                 augment: Augment {
                     flip: true,
                     colour: 0.2,
+                    ..Augment::default()
                 },
             }),
             _ => Err(bad()),

@@ -105,6 +105,7 @@ pub fn experiment() -> ExperimentPreset {
         augment: liquids_data::Augment {
             flip: true,
             colour: 0.2,
+            ..liquids_data::Augment::default()
         },
     }
 }

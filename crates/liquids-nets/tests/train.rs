@@ -148,6 +148,7 @@ fn the_cnn_learns_to_find_liquid_and_resuming_is_exact() {
         c.augment = liquids_data::Augment {
             flip: true,
             colour: 0.2,
+            ..liquids_data::Augment::default()
         };
         c
     };

@@ -79,6 +79,17 @@ pub struct Args {
     /// [1-J, 1+J] and shifted by one offset in [-J/2, J/2] (detection and both; 0: off).
     #[arg(long, value_name = "J", default_value_t = 0.0)]
     colour_jitter: f32,
+    /// Sensor blur: each RGB training item blurred by a Gaussian of sigma drawn in [0, PX]
+    /// pixels (at most 3; 0: off). No preset uses it: with --noise 0.04 it lowered the quick
+    /// E1 CNN's F1 at home and on SPlisHSPlasH's pours and gained nothing on Mitsuba's
+    /// (docs/results/cross-engine/ab-sensor).
+    #[arg(long, value_name = "PX", default_value_t = 0.0)]
+    blur: f32,
+    /// Sensor noise: additive Gaussian noise on each RGB training item, its standard deviation
+    /// drawn in [0, STD] (0..1 intensity, at most 0.2) per item, its values per pixel and frame
+    /// (0: off). No preset uses it (see --blur).
+    #[arg(long, value_name = "STD", default_value_t = 0.0)]
+    noise: f32,
     /// Loss weights of liquid and other pixels, POSITIVE,NEGATIVE (the paper's 1.0,0.1).
     #[arg(long, value_name = "POS,NEG", value_parser = parse_weights)]
     loss_weights: Option<liquids_nets::loss::LossWeights>,
@@ -256,6 +267,8 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         cfg.augment = liquids_data::Augment {
             flip: a.flip,
             colour: a.colour_jitter,
+            blur: a.blur,
+            noise: a.noise,
         };
         cfg.eval_every = a.eval_every;
         pb.set_length(cfg.iterations as u64);
