@@ -24,7 +24,8 @@
 //! DIR/foreign/<seq>-<cell>/  exported scenes and Mitsuba's frames (kept for resuming)
 //! DIR/cells/<cell>/          dataset.json, sequences/<id>/ (rgb/, labels/, depth/, meta.json;
 //!                            rgb-engine.json where Mitsuba made the colour), sims/<id>/ (sph)
-//! DIR/eval/<cell>/<network>/ each network's evaluation (summary.json, sequences.json, ...)
+//! DIR/eval/<cell>/<network>/ each network's evaluation (summary.json, sequences.json, ...;
+//!                            network.json: the weights scored, by SHA-256)
 //! DIR/results.json           the table: best F1 at slack 2 with 95 % intervals per network
 //!                            and cell, ratios to ours-ours, paired differences
 //! DIR/grid-<task>.png        per cell, frames with the heatmap of each network of the task
@@ -55,6 +56,11 @@ use crate::metric::{bootstrap, bootstrap_difference, Accumulator};
 use crate::qualitative::QualitativeOptions;
 use crate::visual::VideoEncoder;
 use crate::{write_atomic, write_json, write_png, Error, Result};
+
+/// In each evaluation directory: the weights file it scored and their SHA-256
+/// (`liquids_nets::training::InitRecord`), so a network retrained under the same name is
+/// scored anew.
+pub const NETWORK_FILE: &str = "network.json";
 
 /// The slack the table is given at (pixels).
 pub const SLACK: f64 = 2.0;
@@ -394,6 +400,7 @@ pub fn run(
             what: "no E1 test sequence with liquid: the benchmark needs held-out scenes".into(),
         });
     }
+    refuse_other_scenes(cfg, out)?;
     std::fs::create_dir_all(out).map_err(io(out))?;
     write_json(&out.join("config.json"), cfg)?;
     write_json(&out.join("scenes.json"), &chosen)?;
@@ -527,18 +534,27 @@ pub fn run(
     let mut per: Vec<Vec<Vec<(String, Accumulator)>>> = Vec::new();
     for (n, task, ckpt) in &nets {
         let net = liquids_nets::checkpoint::load(ckpt, None, None, device)?;
+        // An evaluation is kept only while the run still holds the weights it scored.
+        let weights = liquids_nets::training::InitRecord::of(&n.run)?;
         let mut cells = Vec::new();
         for cell in CELLS {
             let dir = out.join("eval").join(cell.name).join(&n.name);
+            let scored = std::fs::read_to_string(dir.join(NETWORK_FILE))
+                .ok()
+                .and_then(|t| serde_json::from_str::<liquids_nets::training::InitRecord>(&t).ok());
             let seqs = match (read_sequences(&dir), read_selection(&dir)) {
-                (Some(s), Some(_)) if dir.join("summary.json").is_file() => s,
+                (Some(s), Some(_))
+                    if dir.join("summary.json").is_file() && scored.as_ref() == Some(&weights) =>
+                {
+                    s
+                }
                 _ => {
                     progress(Progress::Stage(format!(
                         "scoring {} on {}",
                         n.name, cell.name
                     )));
                     let title = crate::qualitative::display_name(net.config().kind);
-                    evaluate_into(
+                    let seqs = evaluate_into(
                         &net,
                         &out.join("cells").join(cell.name),
                         Experiment::E1,
@@ -549,7 +565,9 @@ pub fn run(
                         VideoEncoder::default(),
                         device,
                     )?
-                    .per_sequence
+                    .per_sequence;
+                    write_json(&dir.join(NETWORK_FILE), &weights)?;
+                    seqs
                 }
             };
             cells.push(seqs);
@@ -562,6 +580,38 @@ pub fn run(
     write_json(&out.join("results.json"), &results)?;
     write_atomic(&out.join("REPORT.md"), report(&results).as_bytes())?;
     Ok(results)
+}
+
+/// Refuses `out` when it holds a benchmark whose cells were made otherwise (another dataset,
+/// number of sequences, Mitsuba spp or seed, or solver settings): its cached cells would be
+/// scored as if they were this configuration's. Networks and resamples may change.
+fn refuse_other_scenes(cfg: &CrossEngineConfig, out: &Path) -> Result<()> {
+    let path = out.join("config.json");
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(());
+    };
+    let old: CrossEngineConfig = serde_json::from_str(&text).map_err(|e| Error::File {
+        path: path.clone(),
+        what: e.to_string(),
+    })?;
+    let key = |c: &CrossEngineConfig| {
+        (
+            c.dataset.clone(),
+            c.sequences,
+            c.spp,
+            c.seed,
+            c.solver.clone(),
+        )
+    };
+    if key(&old) != key(cfg) {
+        return Err(Error::File {
+            path,
+            what: "holds a benchmark of other scenes (dataset, sequences, spp, seed or solver \
+                   differ); choose another --out"
+                .into(),
+        });
+    }
+    Ok(())
 }
 
 fn sim_err(path: &Path, e: liquids_sim::Error) -> Error {
@@ -1084,6 +1134,31 @@ mod tests {
         let text = report(&r);
         assert!(text.contains("| e1-cnn | detection | - | 1.000"), "{text}");
         assert!(text.contains("0.824") && text.contains("[0.82]"), "{text}");
+    }
+
+    #[test]
+    fn a_directory_of_other_scenes_is_refused_but_new_networks_are_welcome() {
+        let d = tempfile::tempdir().unwrap();
+        let cfg = CrossEngineConfig::new("data".into(), vec![], "py".into(), "peers".into());
+        refuse_other_scenes(&cfg, d.path()).unwrap();
+        write_json(&d.path().join("config.json"), &cfg).unwrap();
+        let mut more = cfg.clone();
+        more.networks.push(Network {
+            name: "e1-cnn".into(),
+            run: "r".into(),
+            in_domain: None,
+        });
+        more.resamples = 10;
+        refuse_other_scenes(&more, d.path()).unwrap();
+        let mut other = cfg.clone();
+        other.spp = 64;
+        let e = refuse_other_scenes(&other, d.path())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("config.json") && e.contains("another --out"),
+            "{e}"
+        );
     }
 
     #[test]
