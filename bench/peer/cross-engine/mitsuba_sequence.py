@@ -112,7 +112,8 @@ def main():
         with open(os.path.join(d, "scene.json")) as fh:
             s = json.load(fh)
         sc = mi.load_dict(scene_dict(d, s, colours, a.spp))
-        img = mi.render(sc, seed=a.seed * 100003 + int(f), spp=a.spp)
+        # Mitsuba's seed is 32-bit.
+        img = mi.render(sc, seed=(a.seed * 100003 + int(f)) % 2**32, spp=a.spp)
         bmp = mi.Bitmap(img).convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True)
         tmp = os.path.join(a.out, f".{f}.tmp.png")
         bmp.write(tmp)

@@ -22,7 +22,6 @@
 
 use std::fmt::Write as _;
 use std::path::Path;
-use std::time::Instant;
 
 use glam::Vec3;
 use liquids_scene::{Pose, Scene, Sdf, TriMesh};
@@ -129,7 +128,9 @@ const IMPORT_NOTE: &str = "Simulated by a foreign solver and imported: the solve
     config are the request's particle spacing, not the settings it ran with (see solver); \
     substeps and density figures are not ours to measure (0); leaks count particle-frames \
     whose centre is more than a quarter spacing inside a wall or below the table top at the \
-    output frames, not particle-substeps.";
+    output frames, not particle-substeps; the volume is the particle count, which an import \
+    keeps fixed (a solver that loses particles is refused), so its change is 0 by construction; \
+    wall_time_s is the solver's, from its solver.json.";
 
 /// Writes the request for the pour of `cfg` over its first `frames` output frames into `dir`
 /// (created).
@@ -255,7 +256,6 @@ pub fn import(
         })?
         .to_string();
     clear_empty_output(out)?;
-    let started = Instant::now();
     let staged = Staged::begin(out)?;
     let imported = Imported {
         engine,
@@ -263,7 +263,7 @@ pub fn import(
         solver,
         note: IMPORT_NOTE.into(),
     };
-    let report = import_into(cfg, &imported, solver_out, staged.path(), started);
+    let report = import_into(cfg, &imported, solver_out, staged.path());
     staged.finish(report, Existing::ReplaceEmpty)
 }
 
@@ -272,7 +272,6 @@ fn import_into(
     imported: &Imported,
     solver_out: &Path,
     dir: &Path,
-    started: Instant,
 ) -> Result<SimReport> {
     let scene = Scene::new(cfg.scene)?;
     let frames = imported.request.frames;
@@ -390,12 +389,13 @@ fn import_into(
             on_table: b as f64 / nf,
             elsewhere: (1.0 - (s + t + b) as f64 / nf).max(0.0),
         },
-        wall_time_s: started.elapsed().as_secs_f64()
-            + imported
-                .solver
-                .get("wall_time_s")
-                .and_then(|s| s.as_f64())
-                .unwrap_or(0.0),
+        // The foreign solver's own time, as its solver.json gives it (the import's is not
+        // the simulation's).
+        wall_time_s: imported
+            .solver
+            .get("wall_time_s")
+            .and_then(|s| s.as_f64())
+            .unwrap_or(0.0),
         threads: rayon::current_num_threads(),
     };
     crate::volumes::write(dir, &volumes)?;
@@ -495,6 +495,7 @@ mod tests {
         assert_eq!(report.leaks.below_table, 1);
         assert_eq!(report.leaks.particles_ever_inside, 1);
         assert_eq!(report.substeps, 12);
+        assert_eq!(report.wall_time_s, 1.5, "the solver's own time");
         let meta = crate::sim_dir::read_meta(&out).unwrap();
         assert_eq!(meta.imported.as_ref().unwrap().engine, "TestSolver");
         assert_eq!(meta.config.fps, cfg.fps);

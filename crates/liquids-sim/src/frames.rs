@@ -305,9 +305,17 @@ pub fn read_ply(path: &Path) -> Result<Frame> {
         path: path.to_path_buf(),
         what,
     };
-    let end = bytes
-        .windows(11)
-        .position(|w| w == b"end_header\n")
+    // The header ends at "end_header" and its line break (LF, or CRLF from some writers).
+    let (end, body_start) = bytes
+        .windows(12)
+        .position(|w| w == b"end_header\r\n")
+        .map(|e| (e, e + 12))
+        .or_else(|| {
+            bytes
+                .windows(11)
+                .position(|w| w == b"end_header\n")
+                .map(|e| (e, e + 11))
+        })
         .ok_or_else(|| bad("not a PLY file: no end_header".into()))?;
     let header =
         std::str::from_utf8(&bytes[..end]).map_err(|_| bad("header is not text".into()))?;
@@ -365,12 +373,14 @@ pub fn read_ply(path: &Path) -> Result<Frame> {
         _ => None,
     };
     let mut values = vec![0.0f64; props.len()];
-    let mut frame = Frame {
-        positions: Vec::with_capacity(n),
-        velocities: Vec::with_capacity(if vel.is_some() { n } else { 0 }),
-    };
-    let body = &bytes[end + 11..];
+    let body = &bytes[body_start..];
     let stride: usize = props.iter().map(|p| p.2).sum();
+    // No more vertices than the body can hold (a corrupt count is refused below, by vertex).
+    let room = n.min(body.len() / stride.max(1) + 1);
+    let mut frame = Frame {
+        positions: Vec::with_capacity(room),
+        velocities: Vec::with_capacity(if vel.is_some() { room } else { 0 }),
+    };
     let mut words = (!binary).then(|| {
         std::str::from_utf8(body)
             .map(|t| t.split_ascii_whitespace())
@@ -443,6 +453,16 @@ mod tests {
             "ply\nformat ascii 1.0\nelement vertex 2\nproperty double z\nproperty float x\nproperty uchar id\nproperty float y\nelement face 0\nproperty list uchar int vertex_indices\nend_header\n3 1 7 2\n-1.5 0.25 8 0\n",
         )
         .unwrap();
+        let crlf = dir.path().join("crlf.ply");
+        std::fs::write(
+            &crlf,
+            "ply\r\nformat ascii 1.0\r\nelement vertex 1\r\nproperty float x\r\nproperty float y\r\nproperty float z\r\nend_header\r\n1 2 3\r\n",
+        )
+        .unwrap();
+        assert_eq!(
+            read_ply(&crlf).unwrap().positions,
+            vec![Vec3::new(1.0, 2.0, 3.0)]
+        );
         let g = read_ply(&ascii).unwrap();
         assert_eq!(
             g.positions,
@@ -471,6 +491,12 @@ mod tests {
         .unwrap();
         let e = read_ply(&p).unwrap_err().to_string();
         assert!(e.contains("no x, y and z"), "{e}");
+        // A count far beyond the file is refused, not allocated.
+        let mut huge = b"ply\nformat binary_little_endian 1.0\nelement vertex 4000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
+        huge.extend_from_slice(&[0u8; 24]);
+        std::fs::write(&p, huge).unwrap();
+        let e = read_ply(&p).unwrap_err().to_string();
+        assert!(e.contains("ends at vertex 2"), "{e}");
     }
 
     #[test]

@@ -80,9 +80,9 @@ pub struct Args {
     #[arg(long, value_name = "J", default_value_t = 0.0)]
     colour_jitter: f32,
     /// Sensor blur: each RGB training item blurred by a Gaussian of sigma drawn in [0, PX]
-    /// pixels (at most 3; 0: off). No preset uses it: with --noise 0.04 it lowered the quick
-    /// E1 CNN's F1 at home and on SPlisHSPlasH's pours and gained nothing on Mitsuba's
-    /// (docs/results/cross-engine/ab-sensor).
+    /// pixels (at most 3; 0: off). No preset uses it: with --noise 0.04, added to flip and
+    /// colour jitter 0.2, it lowered the quick E1 CNN's F1 at home and on SPlisHSPlasH's pours
+    /// and gained nothing on Mitsuba's (docs/results/cross-engine/ab-sensor).
     #[arg(long, value_name = "PX", default_value_t = 0.0)]
     blur: f32,
     /// Sensor noise: additive Gaussian noise on each RGB training item, its standard deviation
