@@ -251,21 +251,29 @@ mod tests {
             colour: 0.3,
             ..Augment::default()
         };
+        let v = changes_colour_frames_only(&aug);
+        // One draw for every frame of the item; the same draw again for the same position.
+        assert_eq!(v[0], v[1]);
+        let mut again = vec![sample(3)];
+        aug.apply(&mut again, 1, 5);
+        assert_eq!(again[0], v[0]);
+    }
+
+    /// A two-frame colour item augmented by `aug` at position 5 of seed 1, after checking
+    /// that it changed within the range and kept its labels, and that a segmented map is
+    /// left as it was.
+    fn changes_colour_frames_only(aug: &Augment) -> Vec<Sample> {
         let s = sample(3);
         let mut v = vec![s.clone(), s.clone()];
         aug.apply(&mut v, 1, 5);
         assert_ne!(v[0].input, s.input);
         assert!(v[0].input.iter().all(|x| (0.0..=1.0).contains(x)));
         assert_eq!(v[0].target, s.target);
-        // One draw for every frame of the item; the same draw again for the same position.
-        assert_eq!(v[0], v[1]);
-        let mut again = vec![s.clone()];
-        aug.apply(&mut again, 1, 5);
-        assert_eq!(again[0], v[0]);
         let seg = sample(4);
         let mut m = vec![seg.clone()];
         aug.apply(&mut m, 1, 5);
         assert_eq!(m[0], seg);
+        v
     }
 
     #[test]
@@ -298,21 +306,12 @@ mod tests {
             noise: 0.05,
             ..Augment::default()
         };
-        let s = sample(3);
-        let mut v = vec![s.clone(), s.clone()];
-        aug.apply(&mut v, 1, 5);
-        assert_ne!(v[0].input, s.input);
-        assert!(v[0].input.iter().all(|x| (0.0..=1.0).contains(x)));
-        assert_eq!(v[0].target, s.target);
+        let v = changes_colour_frames_only(&aug);
         // The noise is new in each frame of an item; the whole item repeats for its position.
         assert_ne!(v[0].input, v[1].input);
-        let mut again = vec![s.clone(), s.clone()];
+        let mut again = vec![sample(3), sample(3)];
         aug.apply(&mut again, 1, 5);
         assert_eq!(again, v);
-        let seg = sample(4);
-        let mut m = vec![seg.clone()];
-        aug.apply(&mut m, 1, 5);
-        assert_eq!(m[0], seg);
         // A run without blur and noise draws its flips and colours as before they existed.
         let old = Augment {
             flip: true,
