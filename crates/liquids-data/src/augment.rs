@@ -312,7 +312,8 @@ mod tests {
         let mut again = vec![sample(3), sample(3)];
         aug.apply(&mut again, 1, 5);
         assert_eq!(again, v);
-        // A run without blur and noise draws its flips and colours as before they existed.
+        // A run without blur and noise draws nothing more than its flip and colours (the
+        // sensor's draws come after them in the stream) and writes its config as before.
         let old = Augment {
             flip: true,
             colour: 0.2,
