@@ -8,12 +8,13 @@
 //! so a killed run leaves only partial directories, which a rerun redoes; complete ones are
 //! skipped.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use liquids_sim::pour;
+use liquids_sim::scripted;
 use serde::{Deserialize, Serialize};
 
 use crate::config::DatasetConfig;
+use crate::dataset_dir::DatasetDir;
 use crate::plan::{plan, DatasetJson};
 use crate::{io_err, Error, Result};
 
@@ -149,20 +150,10 @@ pub struct Summary {
     pub seconds: f64,
 }
 
-/// `DATASET/sims/<id>`.
-pub fn sim_dir(root: &Path, id: &str) -> PathBuf {
-    root.join("sims").join(id)
-}
-
-/// `DATASET/sequences/<id>`.
-pub fn sequence_dir(root: &Path, id: &str) -> PathBuf {
-    root.join("sequences").join(id)
-}
-
 /// Writes `dataset.json` (atomically; the same bytes from every shard), refusing a directory
 /// that holds a different dataset.
 pub fn write_dataset_json(root: &Path, d: &DatasetJson) -> Result<()> {
-    let path = root.join("dataset.json");
+    let path = DatasetDir::new(root).dataset_json();
     let text = serde_json::to_string_pretty(d).map_err(|e| Error::Format {
         path: path.clone(),
         what: e.to_string(),
@@ -195,7 +186,7 @@ pub fn generate(
     let start = std::time::Instant::now();
     let d = plan(cfg)?;
     write_dataset_json(root, &d)?;
-    for sub in ["sims", "sequences"] {
+    for sub in [DatasetDir::SIMS, DatasetDir::SEQUENCES] {
         let p = root.join(sub);
         std::fs::create_dir_all(&p).map_err(io_err(&p))?;
     }
@@ -225,7 +216,7 @@ pub fn generate(
     let mut summary = Summary::default();
     if phase != Phase::Renders {
         for s in &sims {
-            let dir = sim_dir(root, &s.id);
+            let dir = DatasetDir::new(root).sim(&s.id);
             let frames = s.config.frames() as u64;
             if liquids_sim::sim_dir::is_done(&dir, &s.config).map_err(|source| Error::Sim {
                 path: dir.clone(),
@@ -237,8 +228,8 @@ pub fn generate(
             }
             progress(Event::Item(format!("simulating {}", s.id)));
             let mut last = 0u64;
-            pour::simulate(&s.config, &dir, &mut |p| {
-                if let pour::Progress::Frame { done, .. } = p {
+            scripted::simulate(&s.config, &dir, &mut |p| {
+                if let scripted::Progress::Frame { done, .. } = p {
                     progress(Event::Frames(done as u64 - last));
                     last = done as u64;
                 }
@@ -258,10 +249,10 @@ pub fn generate(
                 .iter()
                 .find(|m| m.id == s.sim)
                 .ok_or_else(|| Error::Format {
-                    path: root.join("dataset.json"),
+                    path: DatasetDir::new(root).dataset_json(),
                     what: format!("sequence {} refers to unknown simulation {}", s.id, s.sim),
                 })?;
-            let sdir = sim_dir(root, &sim.id);
+            let sdir = DatasetDir::new(root).sim(&sim.id);
             let ready = liquids_sim::sim_dir::is_done(&sdir, &sim.config).unwrap_or(false);
             if !ready {
                 summary.sequences_waiting.push(s.id.clone());
@@ -269,7 +260,7 @@ pub fn generate(
                 continue;
             }
             progress(Event::Item(format!("rendering {} ({})", s.id, s.sim)));
-            let out = sequence_dir(root, &s.id);
+            let out = DatasetDir::new(root).sequence(&s.id);
             let mut last = 0u64;
             let rep = liquids_render::render_sequence(
                 &sdir,

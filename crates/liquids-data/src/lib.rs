@@ -15,6 +15,7 @@
 
 pub mod augment;
 pub mod config;
+pub mod dataset_dir;
 pub mod generate;
 pub mod plan;
 pub mod reader;
@@ -23,6 +24,7 @@ pub mod verify;
 
 pub use augment::Augment;
 pub use config::DatasetConfig;
+pub use dataset_dir::DatasetDir;
 pub use generate::{generate, Event, Phase, Shard, Summary};
 pub use plan::{plan, DatasetJson, Experiment, Part, SequenceEntry};
 pub use reader::{

@@ -311,7 +311,7 @@ fn fnv(s: &str) -> u64 {
 
 /// Reads and checks `DATASET/dataset.json`.
 pub fn read_dataset_json(root: &std::path::Path) -> Result<DatasetJson> {
-    let path = root.join("dataset.json");
+    let path = crate::dataset_dir::DatasetDir::new(root).dataset_json();
     let text = std::fs::read_to_string(&path).map_err(crate::io_err(&path))?;
     let d: DatasetJson = serde_json::from_str(&text).map_err(|e| Error::Format {
         path: path.clone(),

@@ -18,7 +18,6 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::generate::sequence_dir;
 use crate::plan::{derive_seed, read_dataset_json, DatasetJson, Experiment, Part, Splits};
 use crate::real::{parse_real, RealDatasetJson, REAL_FORMAT};
 use crate::{Error, Result};
@@ -268,7 +267,7 @@ pub struct Dataset {
 impl Dataset {
     /// Opens `root/dataset.json`, synthetic or real.
     pub fn open(root: &Path) -> Result<Dataset> {
-        let path = root.join("dataset.json");
+        let path = crate::dataset_dir::DatasetDir::new(root).dataset_json();
         let text = std::fs::read_to_string(&path).map_err(crate::io_err(&path))?;
         #[derive(Deserialize)]
         struct Probe {
@@ -342,7 +341,7 @@ impl Dataset {
 
     /// Directory of a sequence.
     pub fn dir(&self, s: &Seq) -> PathBuf {
-        sequence_dir(&self.root, &s.id)
+        crate::dataset_dir::DatasetDir::new(&self.root).sequence(&s.id)
     }
 }
 

@@ -82,7 +82,7 @@ impl RealDatasetJson {
 
     /// Writes `root/dataset.json` atomically.
     pub fn write(&self, root: &Path) -> Result<()> {
-        let path = root.join("dataset.json");
+        let path = crate::dataset_dir::DatasetDir::new(root).dataset_json();
         let text = serde_json::to_string_pretty(self).map_err(|e| Error::Format {
             path: path.clone(),
             what: e.to_string(),
@@ -125,7 +125,7 @@ pub fn parse_real(path: &Path, text: &str) -> Result<RealDatasetJson> {
 
 /// Reads `root/dataset.json` of a real dataset, or `None` when there is none yet.
 pub fn read_real(root: &Path) -> Result<Option<RealDatasetJson>> {
-    let path = root.join("dataset.json");
+    let path = crate::dataset_dir::DatasetDir::new(root).dataset_json();
     match std::fs::read_to_string(&path) {
         Ok(text) => parse_real(&path, &text).map(Some),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),

@@ -9,7 +9,7 @@ use liquids_render::{frame_file, RenderMeta, SequenceDir};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::generate::{sequence_dir, sim_dir};
+use crate::dataset_dir::DatasetDir;
 use crate::plan::{read_dataset_json, DatasetJson, SequenceEntry};
 use crate::real::{read_real, RealDatasetJson};
 use crate::{Error, Result};
@@ -35,7 +35,7 @@ pub fn verify(root: &Path) -> Result<(DatasetJson, Vec<Problem>)> {
         .sims
         .par_iter()
         .filter_map(|s| {
-            let dir = sim_dir(root, &s.id);
+            let dir = DatasetDir::new(root).sim(&s.id);
             let bad = |what: String| Problem {
                 path: dir.clone(),
                 what,
@@ -64,7 +64,7 @@ pub fn verify(root: &Path) -> Result<(DatasetJson, Vec<Problem>)> {
 }
 
 fn check_sequence(root: &Path, d: &DatasetJson, s: &SequenceEntry) -> Vec<Problem> {
-    let dir = sequence_dir(root, &s.id);
+    let dir = DatasetDir::new(root).sequence(&s.id);
     let mut out = Vec::new();
     let mut bad = |path: PathBuf, what: String| {
         out.push(Problem {
@@ -74,15 +74,12 @@ fn check_sequence(root: &Path, d: &DatasetJson, s: &SequenceEntry) -> Vec<Proble
             sim: Some(s.sim.clone()),
         })
     };
-    let meta_path = dir.join("meta.json");
+    let meta_path = SequenceDir::new(&dir).meta();
     if !dir.exists() {
         bad(dir.clone(), "sequence missing".into());
         return out;
     }
-    let meta: RenderMeta = match std::fs::read_to_string(&meta_path)
-        .map_err(|e| e.to_string())
-        .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()))
-    {
+    let meta = match RenderMeta::read(&dir) {
         Ok(m) => m,
         Err(e) => {
             bad(meta_path, format!("unreadable meta.json: {e}"));
@@ -101,7 +98,7 @@ fn check_sequence(root: &Path, d: &DatasetJson, s: &SequenceEntry) -> Vec<Proble
         &dir,
         d.config.frames[0]..d.config.frames[1],
         (w, h),
-        &["rgb", "labels", "depth"],
+        &SequenceDir::FRAME_FOLDERS,
         s.liquid,
         &mut bad,
     );
@@ -144,8 +141,8 @@ fn check_frames(
                 );
             }
             let kind_ok = match *sub {
-                "rgb" => matches!(img, image::DynamicImage::ImageRgb8(_)),
-                "labels" => matches!(img, image::DynamicImage::ImageRgba8(_)),
+                SequenceDir::RGB => matches!(img, image::DynamicImage::ImageRgb8(_)),
+                SequenceDir::LABELS => matches!(img, image::DynamicImage::ImageRgba8(_)),
                 _ => matches!(img, image::DynamicImage::ImageLuma16(_)),
             };
             if !kind_ok {
@@ -171,14 +168,14 @@ fn check_frames(
 /// and label frame.
 pub fn verify_real(root: &Path) -> Result<(RealDatasetJson, Vec<Problem>)> {
     let d = read_real(root)?.ok_or_else(|| Error::Format {
-        path: root.join("dataset.json"),
+        path: DatasetDir::new(root).dataset_json(),
         what: "missing".into(),
     })?;
     let per: Vec<Vec<Problem>> = d
         .recordings
         .par_iter()
         .map(|r| {
-            let dir = sequence_dir(root, &r.id);
+            let dir = DatasetDir::new(root).sequence(&r.id);
             let mut out = Vec::new();
             let mut bad = |path: PathBuf, what: String| {
                 out.push(Problem {
@@ -188,9 +185,9 @@ pub fn verify_real(root: &Path) -> Result<(RealDatasetJson, Vec<Problem>)> {
                     sim: None,
                 })
             };
-            if !dir.join("meta.json").exists() {
+            if !SequenceDir::new(&dir).meta().exists() {
                 bad(
-                    dir.join("meta.json"),
+                    SequenceDir::new(&dir).meta(),
                     "recording missing or incomplete".into(),
                 );
                 return out;
@@ -199,7 +196,7 @@ pub fn verify_real(root: &Path) -> Result<(RealDatasetJson, Vec<Problem>)> {
                 &dir,
                 0..r.frames,
                 (r.width, r.height),
-                &["rgb", "labels"],
+                &[SequenceDir::RGB, SequenceDir::LABELS],
                 r.liquid,
                 &mut bad,
             );
@@ -217,8 +214,8 @@ pub fn remove_broken(root: &Path, problems: &[Problem]) -> Result<Vec<PathBuf>> 
     let mut dirs: Vec<PathBuf> = Vec::new();
     for p in problems {
         let dir = match (&p.sequence, &p.sim) {
-            (Some(seq), _) => sequence_dir(root, seq),
-            (None, Some(sim)) => sim_dir(root, sim),
+            (Some(seq), _) => DatasetDir::new(root).sequence(seq),
+            (None, Some(sim)) => DatasetDir::new(root).sim(sim),
             _ => continue,
         };
         if !dirs.contains(&dir) {
@@ -285,8 +282,8 @@ pub fn stats(root: &Path) -> Result<Stats> {
         .sequences
         .par_iter()
         .map(|s| {
-            let dir = sequence_dir(root, &s.id);
-            if !dir.join("meta.json").exists() {
+            let dir = DatasetDir::new(root).sequence(&s.id);
+            if !SequenceDir::new(&dir).meta().exists() {
                 return Ok((0, 0, 0, false));
             }
             let (mut vis, mut all, mut px) = (0u64, 0u64, 0u64);

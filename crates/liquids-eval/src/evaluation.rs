@@ -143,7 +143,7 @@ impl HeldOutSubset {
         let ds = liquids_data::Dataset::open(dataset)?;
         if ds.split(split, liquids_data::Part::Test).is_empty() {
             return Err(Error::File {
-                path: dataset.join("dataset.json"),
+                path: liquids_data::DatasetDir::new(dataset).dataset_json(),
                 what: format!(
                     "split {split} has no test sequences to score during training (--eval-every)"
                 ),
@@ -229,7 +229,7 @@ impl HeldOutSubset {
 /// Draws the learning curves of the run `run` (its `metrics.jsonl`) as `out/curves.svg` and
 /// `out/curves.png`, titled `title`.
 pub fn write_curves(run: &Path, out: &Path, title: &str) -> Result<()> {
-    let metrics = liquids_nets::training::read_metrics(run)?;
+    let metrics = liquids_nets::run_dir::RunDir::new(run).metrics()?;
     let figure = crate::plot::curves_figure(&metrics, title);
     std::fs::create_dir_all(out).map_err(|source| Error::Io {
         path: out.to_path_buf(),

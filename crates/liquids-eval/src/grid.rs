@@ -7,7 +7,7 @@ use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use image::{GrayImage, Luma, RgbImage};
-use liquids_data::generate::sequence_dir;
+use liquids_data::DatasetDir;
 use liquids_data::Target;
 use liquids_render::SequenceDir;
 use serde::{Deserialize, Serialize};
@@ -165,7 +165,7 @@ pub fn compose_grid(
     let mut tiles: Vec<Vec<RgbImage>> = Vec::with_capacity(rows.len());
     let mut size = None;
     for r in rows {
-        let dir = SequenceDir::new(sequence_dir(root, &r.sequence));
+        let dir = SequenceDir::new(DatasetDir::new(root).sequence(&r.sequence));
         let rgb = read_rgb(&dir.rgb(r.frame))?;
         let (w, h) = (rgb.width() as usize, rgb.height() as usize);
         let (lw, lh, truth) = crate::score::read_truth(&dir.labels(r.frame), task)?;

@@ -152,7 +152,7 @@ pub fn evaluate_limited(
     }
     if seqs.is_empty() {
         return Err(Error::File {
-            path: root.join("dataset.json"),
+            path: liquids_data::DatasetDir::new(root).dataset_json(),
             what: format!(
                 "no {} sequences for {split}",
                 if limit.training { "training" } else { "test" }

@@ -487,7 +487,7 @@ fn tick(v: f64) -> String {
 /// a tenth of the run), the held-out loss and the training subset's loss on top; the
 /// held-out and training-subset best F1 at slack 2 below; against iterations. The gap between
 /// the training subset and the held-out one is what the network fails to generalise.
-pub fn curves_figure(metrics: &[liquids_nets::training::Metric], title: &str) -> Figure {
+pub fn curves_figure(metrics: &[liquids_nets::run_dir::Metric], title: &str) -> Figure {
     let (w, h, l, r) = (640.0, 480.0, 80.0, 20.0);
     let pw = w - l - r;
     let black = [0; 3];
@@ -565,7 +565,7 @@ pub fn curves_figure(metrics: &[liquids_nets::training::Metric], title: &str) ->
         "best F1 (slack 2)",
         Some("iteration"),
     );
-    let scored: Vec<&liquids_nets::training::Metric> = metrics
+    let scored: Vec<&liquids_nets::run_dir::Metric> = metrics
         .iter()
         .filter(|m| m.heldout_loss.is_some())
         .collect();
@@ -620,7 +620,7 @@ mod tests {
 
     #[test]
     fn curves_draw_training_and_held_out_and_say_when_nothing_was_scored() {
-        use liquids_nets::training::Metric;
+        use liquids_nets::run_dir::Metric;
         let m = |i: usize, held: bool| Metric {
             iteration: i,
             loss: 1.0 / i as f64,

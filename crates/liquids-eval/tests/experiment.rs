@@ -5,6 +5,7 @@
 use burn::tensor::Device;
 use liquids_data::Experiment;
 use liquids_eval::experiment::{run, ExperimentPreset, StageTimes};
+use liquids_nets::run_dir::RunDir;
 use liquids_nets::ModelKind;
 
 #[test]
@@ -182,7 +183,7 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
     // learning curves.
     for r in &rows {
         let name = format!("{}-{}", r.experiment, r.model);
-        let m = liquids_nets::training::read_metrics(&out.join("runs").join(&name)).unwrap();
+        let m = RunDir::new(out.join("runs").join(&name)).metrics().unwrap();
         let scored: Vec<usize> = m
             .iter()
             .filter(|m| m.heldout_loss.is_some_and(f64::is_finite))
@@ -350,10 +351,11 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
     }
     for name in ["e3-cnn", "e3-mfcnn", "e3-lstm"] {
         let run = out.join("runs").join(name);
-        let c = liquids_nets::training::read_config(&run).unwrap();
+        let c = RunDir::new(&run).config().unwrap();
         assert_eq!(c.augment, other.augment, "{name}");
         // Trained from its first iteration, not on from the old run's checkpoints.
-        let its: Vec<usize> = liquids_nets::training::read_metrics(&run)
+        let its: Vec<usize> = RunDir::new(&run)
+            .metrics()
             .unwrap()
             .iter()
             .map(|m| m.iteration)
@@ -366,7 +368,7 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
     // iterations, and trains anew what grew from its old weights; by init.json, or for a run
     // without one (made before runs kept it) by modification time.
     let cnn = out.join("runs/e3-cnn");
-    let its = liquids_nets::training::read_metrics(&cnn).unwrap().len();
+    let its = RunDir::new(&cnn).metrics().unwrap().len();
     std::fs::remove_file(out.join("runs/e3-lstm/init.json")).unwrap();
     liquids_nets::training::train(
         None,

@@ -4,6 +4,9 @@
 //!
 //! A dev-dependency of the crates' `tests/` only: library code carries no test-only presets.
 
+#[cfg(test)]
+mod imports;
+
 use std::path::Path;
 
 use liquids_data::DatasetConfig;
@@ -91,7 +94,8 @@ pub fn experiment() -> ExperimentPreset {
         tracking_chain: true,
         cnn_batch: 2,
         window: 2,
-        unroll: [3, 3],
+        detection_unroll: 3,
+        tracking_unroll: 3,
         bptt: None,
         detection_lstm_iterations: None,
         e4_detection_unroll: true,

@@ -6,7 +6,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
-use burn::tensor::{Tensor, TensorData};
+use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::model::{ModelKind, Net, NetConfig};
 use crate::weights::{self, Named, Weights};
@@ -100,7 +100,7 @@ pub fn weights_of(net: &Net) -> Weights {
 
 /// The parameter names and shapes a network of `cfg` has.
 pub fn expected_shapes(cfg: &NetConfig) -> BTreeMap<String, Vec<usize>> {
-    let net = crate::training::init_locked(cfg, &burn::tensor::Device::flex(), None);
+    let net = init_locked(cfg, &burn::tensor::Device::flex(), None);
     weights_of(&net)
         .into_iter()
         .map(|(k, v)| (k, v.shape))
@@ -244,5 +244,35 @@ pub fn load(
             )));
         }
     }
-    load_weights(crate::training::init_locked(&cfg, device, None), &w, path)
+    load_weights(init_locked(&cfg, device, None), &w, path)
+}
+/// Held while a run seeds burn's process-wide generator and draws its initial weights, and
+/// while anything else draws from it (a network built only to be overwritten by loaded
+/// weights), so no draw lands between a run's seeding and its weights.
+pub(crate) static INIT_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// A network of `cfg` on `device`, its weights drawn from burn's generator (seeded with
+/// `seed` first, if given) under [`INIT_LOCK`]. burn's generator is one per process, so two
+/// runs in one process (tests run in parallel) would otherwise interleave their draws and get
+/// weights that depend on timing.
+///
+/// The weights are always drawn on the CPU (`flex`) and then moved to `device`: each burn
+/// backend has its own generator, and a seed must give the same network on every device.
+pub(crate) fn init_locked(cfg: &NetConfig, device: &Device, seed: Option<u64>) -> Net {
+    let _held = INIT_LOCK.lock().unwrap_or_else(|p| p.into_inner());
+    let cpu = Device::flex();
+    if device.clone().without_autodiff() == cpu {
+        if let Some(s) = seed {
+            device.seed(s);
+        }
+        return cfg.init(device);
+    }
+    if let Some(s) = seed {
+        cpu.seed(s);
+    }
+    let drawn = weights_of(&cfg.init(&cpu));
+    // Re-created on `device` from the values (a module moved across backends would leave
+    // autodiff's tracking behind).
+    load_weights(cfg.init(device), &drawn, Path::new("(initial weights)"))
+        .expect("a network's own weights fit a network of its configuration")
 }

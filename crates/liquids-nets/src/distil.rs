@@ -321,7 +321,9 @@ fn features(
     let (mut x, mut w) = (Vec::new(), Vec::new());
     for chunk in frames.chunks(8) {
         let refs: Vec<&Sample> = chunk.iter().collect();
-        let f = m.trunk.forward(crate::training::stack_input(&refs, device));
+        let f = m
+            .trunk
+            .forward(crate::training::batch::stack_input(&refs, device));
         let [n, c, fh, fw] = f.dims();
         x.extend(values(f.permute([0, 2, 3, 1]).reshape([n * fh * fw, c]))?);
         for s in chunk {
@@ -493,8 +495,8 @@ pub fn lstm_from_cnn(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::checkpoint::init_locked;
     use crate::model::{ModelKind, NetConfig};
-    use crate::training::init_locked;
 
     fn config(kind: ModelKind) -> NetConfig {
         NetConfig {
@@ -585,7 +587,7 @@ mod tests {
         // gives nearly the CNN's liquid-minus-background logits.
         let test = frames(100, 3, 32, 24);
         let refs: Vec<&Sample> = test.iter().collect();
-        let x = crate::training::stack_input(&refs, &dev);
+        let x = crate::training::batch::stack_input(&refs, &dev);
         let (Net::Cnn(c), Net::Lstm(l)) = (cnn, fitted.valid()) else {
             unreachable!()
         };

@@ -16,6 +16,7 @@ pub mod loss;
 pub mod model;
 pub mod npy;
 pub mod pool;
+pub mod run_dir;
 pub mod training;
 pub mod weights;
 

@@ -7,7 +7,8 @@ use liquids_data::reader::{Dataset, FrameDataset, Input, Target};
 use liquids_data::{generate, Experiment, Part, Phase, Shard};
 use liquids_nets::checkpoint;
 use liquids_nets::model::{ModelKind, Net};
-use liquids_nets::training::{train, InitRecord, Metric, Task, TrainConfig};
+use liquids_nets::run_dir::{InitRecord, Metric, RunDir};
+use liquids_nets::training::{train, Task, TrainConfig};
 
 /// The shared tiny dataset, made for learning: one 1.2-s pour at 7 mm, two sequences of 10
 /// frames at 40x32 with liquid, all for training.
@@ -220,7 +221,10 @@ fn the_mfcnn_and_lstm_train_and_the_lstm_starts_from_a_cnn() {
         .join("checkpoints/00000001/weights.safetensors")
         .exists());
     // It records the weights it started from: the CNN's latest, by content.
-    let record = InitRecord::read(&run).unwrap().expect("RUN/init.json");
+    let record = RunDir::new(&run)
+        .init_record()
+        .unwrap()
+        .expect("RUN/init.json");
     assert_eq!(
         record.weights,
         cnn.join("checkpoints/00000010/weights.safetensors")
@@ -231,7 +235,7 @@ fn the_mfcnn_and_lstm_train_and_the_lstm_starts_from_a_cnn() {
     train(None, &cnn, true, Some(12), &dev, &mut |_| {}).unwrap();
     assert_ne!(InitRecord::of(&cnn).unwrap().sha256, record.sha256);
     // A run from scratch has no record.
-    assert_eq!(InitRecord::read(&cnn).unwrap(), None);
+    assert_eq!(RunDir::new(&cnn).init_record().unwrap(), None);
 }
 
 /// burn's `wgpu` backend, on whatever Vulkan device the machine has (Mesa's lavapipe on a CPU

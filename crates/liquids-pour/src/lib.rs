@@ -7,22 +7,28 @@
 //!   in flight);
 //! - [`trial`]: one trial into a directory (`sim/`, `series.csv`, `pour.json`), with the
 //!   estimate from the truth (`oracle`, the controller alone) or from perception;
+//! - [`estimator`]: where a trial's estimate comes from ([`Estimator`]);
 //! - [`perception`]: the estimate from rendered frames, a tracking network and a volume
 //!   model, and the trial's video;
-//! - [`volume`]: the volume model (millilitres from the network's liquid probabilities) and
-//!   its training;
+//! - [`network`]: the tracking network a pour perceives with, opened from its training run;
+//! - [`volume`]: the volume model (millilitres from the network's liquid probabilities);
+//! - [`fit`]: the volume model's fit on controlled pours and a dataset's sequences;
 //! - [`bench`]: many trials over scenes, fills and requests, and their errors.
 //!
 //! Volumes are in millilitres, times in seconds, angles in degrees.
 
 pub mod bench;
 pub mod controller;
+pub mod estimator;
+pub mod fit;
+pub mod network;
 pub mod perception;
 pub mod trial;
 pub mod volume;
 
 pub use controller::{Controller, ControllerConfig, Phase};
-pub use trial::{Estimator, Mode, Oracle, PourResult, TrialConfig};
+pub use estimator::Estimator;
+pub use trial::{Mode, Oracle, PourResult, TrialConfig};
 
 /// Errors of pouring.
 #[derive(Debug, thiserror::Error)]

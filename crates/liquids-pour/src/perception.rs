@@ -23,100 +23,17 @@ use std::time::Instant;
 use burn::tensor::{Device, Tensor, TensorData};
 use glam::Vec3;
 use image::RgbImage;
-use liquids_data::reader::{Input, Target};
-use liquids_data::Experiment;
+use liquids_data::reader::Input;
 use liquids_nets::inference::Streamer;
-use liquids_nets::training::TrainConfig;
-use liquids_nets::{ModelKind, Net};
+use liquids_nets::Net;
 use liquids_render::{LiveRenderer, View};
 use liquids_scene::{FramePoses, Scene};
 use serde::{Deserialize, Serialize};
 
+use crate::estimator::{Estimator, PerceptionTiming};
+use crate::network::NetworkInfo;
 use crate::volume::{self, Region, VolumeEstimator, VolumeModel};
 use crate::{Error, Result};
-
-/// The network a perception trial or a volume model uses.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct NetworkInfo {
-    /// Its training run's directory.
-    pub run: PathBuf,
-    /// The checkpoint's weights.
-    pub weights: PathBuf,
-    /// CNN or LSTM-CNN.
-    pub kind: ModelKind,
-    /// Tracking (E3) or detection and tracking (E4).
-    pub task: Target,
-    /// What it sees.
-    pub input: Input,
-    /// The dataset it was trained on.
-    pub dataset: PathBuf,
-    /// The split it was trained on.
-    pub split: Experiment,
-}
-
-/// Opens the network of `checkpoint` (a run directory, its latest checkpoint, or one of its
-/// checkpoint directories) for streaming, refusing one that cannot track or cannot stream.
-pub fn open_network(checkpoint: &Path, device: &Device) -> Result<(Net, NetworkInfo)> {
-    let given_checkpoint = checkpoint.join("weights.safetensors").is_file();
-    let run = if given_checkpoint {
-        // RUN/checkpoints/NNNNNNNN
-        checkpoint
-            .parent()
-            .and_then(Path::parent)
-            .map(Path::to_path_buf)
-            .unwrap_or_default()
-    } else {
-        checkpoint.to_path_buf()
-    };
-    let cfg_path = run.join("config.json");
-    let text = std::fs::read_to_string(&cfg_path).map_err(|e| {
-        Error::Request(format!(
-        "{}: {e}; --checkpoint must be a training run (`liquids train --out RUN`) or one of its \
-         checkpoints, whose config.json says what the network was trained for",
-        cfg_path.display()
-    ))
-    })?;
-    let tc: TrainConfig = serde_json::from_str(&text).map_err(|e| Error::Format {
-        path: cfg_path.clone(),
-        what: e.to_string(),
-    })?;
-    if tc.task == Target::Detection {
-        return Err(Error::Request(format!(
-            "{}: a detection network (visible liquid only); pouring needs the liquid hidden in \
-             the target too: a tracking network (E4, `liquids train --task both`, from RGB; or \
-             E3, `--task tracking`, from the segmented map)",
-            run.display()
-        )));
-    }
-    if tc.net.kind == ModelKind::MfCnn {
-        return Err(Error::Request(format!(
-            "{}: an MF-CNN, a window model; pouring streams one frame at a time and needs an \
-             LSTM-CNN (`--model lstm`) or a CNN",
-            run.display()
-        )));
-    }
-    let ckpt = if given_checkpoint {
-        checkpoint.to_path_buf()
-    } else {
-        liquids_nets::training::latest_checkpoint(&run)?
-    };
-    let weights = ckpt.join("weights.safetensors");
-    let net = liquids_nets::checkpoint::load(&weights, None, Some(tc.net.kind), device)?;
-    let (input, _) = liquids_nets::training::task_io(tc.task);
-    Ok((
-        net,
-        NetworkInfo {
-            run,
-            weights,
-            kind: tc.net.kind,
-            task: tc.task,
-            input,
-            dataset: tc.dataset,
-            split: tc.split,
-        },
-    ))
-}
 
 /// How the per-frame estimate is filtered for the controller.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -217,54 +134,6 @@ pub fn network_input(
     let (w, h) = (w as usize, h as usize);
     let x = Tensor::<4>::from_data(TensorData::new(values, [1, input.channels(), h, w]), device);
     Ok((x, (w, h)))
-}
-
-/// Seconds one frame of perception took, by stage.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct PerceptionTiming {
-    /// The liquid's surface and BVH.
-    pub surface_s: f64,
-    /// The colour image.
-    pub rgb_s: f64,
-    /// Labels and depth.
-    pub labels_s: f64,
-    /// The network's step.
-    pub network_s: f64,
-    /// Features and the volume model.
-    pub estimate_s: f64,
-}
-
-impl PerceptionTiming {
-    fn stages_mut(&mut self) -> [&mut f64; 5] {
-        [
-            &mut self.surface_s,
-            &mut self.rgb_s,
-            &mut self.labels_s,
-            &mut self.network_s,
-            &mut self.estimate_s,
-        ]
-    }
-
-    /// Adds `o`'s seconds.
-    pub fn add(&mut self, o: &PerceptionTiming) {
-        let mut o = *o;
-        for (a, b) in self.stages_mut().into_iter().zip(o.stages_mut()) {
-            *a += *b;
-        }
-    }
-
-    /// Every stage's seconds times `f`.
-    pub fn scaled(mut self, f: f64) -> PerceptionTiming {
-        for v in self.stages_mut() {
-            *v *= f;
-        }
-        self
-    }
-
-    /// All stages' seconds.
-    pub fn total_s(&self) -> f64 {
-        self.surface_s + self.rgb_s + self.labels_s + self.network_s + self.estimate_s
-    }
 }
 
 /// What one frame of perception saw.
@@ -552,7 +421,7 @@ impl<'a> Watcher<'a> {
     }
 }
 
-impl crate::trial::Estimator for Watcher<'_> {
+impl Estimator for Watcher<'_> {
     fn estimate(&mut self, pour: &liquids_sim::controlled::ControlledPour) -> Result<f64> {
         let p = self.perceiver.perceive(&pour.poses(), pour.positions())?;
         self.spent.add(&p.timing);

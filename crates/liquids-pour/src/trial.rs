@@ -17,12 +17,14 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use liquids_scene::{Scene, SceneConfig};
-use liquids_sim::controlled::{ControlledPour, TiltLimits};
+use liquids_sim::config::TiltLimits;
+use liquids_sim::controlled::ControlledPour;
 use liquids_sim::{Preset, SimConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::controller::{Controller, ControllerConfig, Phase, Plant};
-use crate::perception::{FilterConfig, PerceptionTiming};
+use crate::estimator::{Estimator, PerceptionTiming};
+use crate::perception::FilterConfig;
 use crate::{Error, Result};
 
 /// Where the volume estimate comes from.
@@ -193,21 +195,6 @@ pub struct FrameCost {
     pub total_s: f64,
 }
 
-/// Where the estimate comes from, frame by frame.
-pub trait Estimator {
-    /// The estimate (ml in the target) at the pour's last frame.
-    fn estimate(&mut self, pour: &ControlledPour) -> Result<f64>;
-    /// Seconds spent so far, by stage: perception's and the video's.
-    fn spent(&self) -> (PerceptionTiming, f64) {
-        (PerceptionTiming::default(), 0.0)
-    }
-    /// After the last frame, before the result is written: what the estimator writes into
-    /// the trial's directory `out` (a video).
-    fn finish(&mut self, _out: &Path) -> Result<()> {
-        Ok(())
-    }
-}
-
 /// The oracle: the true volume in the target.
 pub struct Oracle;
 
@@ -224,7 +211,7 @@ const SERIES_HEADER: &str = "frame,t_s,tilt_deg,rate_deg_s,estimate_ml,truth_ml,
 /// liquid. Both are counted on a lattice of `spacing` (m) filling the brimful cavity, the
 /// liquid being the lattice points below the fill height; tilts in steps of 0.25 degrees.
 pub fn spill_tilt_deg(scene: &Scene, spacing: f32) -> f64 {
-    let points = liquids_sim::pour::cavity_lattice(scene, spacing, scene.source.cavity.z_spill);
+    let points = liquids_sim::setup::cavity_lattice(scene, spacing, scene.source.cavity.z_spill);
     let liquid = points.iter().filter(|p| p.z < scene.fill_height).count();
     (0..=720)
         .map(|q| q as f64 * 0.25)

@@ -128,9 +128,11 @@ fn tiny_tracking_run(dir: &std::path::Path) -> (std::path::PathBuf, std::path::P
 
 #[test]
 fn a_perception_trial_renders_streams_estimates_and_films_the_pour() {
-    use liquids_pour::perception::{open_network, FilterConfig, Perceiver, Watcher};
+    use liquids_pour::fit::{self, FitConfig};
+    use liquids_pour::network::open_network;
+    use liquids_pour::perception::{FilterConfig, Perceiver, Watcher};
     use liquids_pour::trial::PerceptionSettings;
-    use liquids_pour::volume::{self, FitOn, TrainVolume, VolumeModel};
+    use liquids_pour::volume::{FitOn, VolumeModel};
     let dir = tempfile::tempdir().unwrap();
     let (root, run) = tiny_tracking_run(dir.path());
     let device = burn::tensor::Device::flex();
@@ -140,14 +142,14 @@ fn a_perception_trial_renders_streams_estimates_and_films_the_pour() {
     // first training simulation's scene, rendered as its sequences are), scored on the
     // held-out half.
     let vol = dir.path().join("vol");
-    let cfg = TrainVolume {
+    let cfg = FitConfig {
         pours: 1,
         pour_max_seconds: 1.0,
         fit_on: FitOn::Both,
-        ..TrainVolume::new(root.clone())
+        ..FitConfig::new(root.clone())
     };
     let (mut seen, mut total) = (0, 0);
-    let model = volume::train(&cfg, &net, &info, &device, &vol, &mut |d, t| {
+    let model = fit::fit(&cfg, &net, &info, &device, &vol, &mut |d, t| {
         (seen, total) = (d, t)
     })
     .unwrap();
@@ -159,7 +161,23 @@ fn a_perception_trial_renders_streams_estimates_and_films_the_pour() {
         (model.train.sequences + model.heldout.sequences + 2, seen)
     );
     assert_eq!(model.heldout.frames, 8 * model.heldout.sequences);
-    assert!(model.heldout.mean_abs_error_ml.is_finite() && model.train.frames > 0);
+    assert!(model.train.frames > 0);
+    // The held-out error is the mean over the held-out frames of frames.csv (to its 3 decimals).
+    let csv = std::fs::read_to_string(vol.join("frames.csv")).unwrap();
+    let errors: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|c| c[0] == "test")
+        .map(|c| (c[5].parse::<f64>().unwrap() - c[4].parse::<f64>().unwrap()).abs())
+        .collect();
+    assert_eq!(errors.len(), model.heldout.frames);
+    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+    assert!(
+        (mean - model.heldout.mean_abs_error_ml).abs() < 2e-3,
+        "{mean} against {}",
+        model.heldout.mean_abs_error_ml
+    );
     let pours = model.pours.as_ref().unwrap();
     assert_eq!((pours.train.sequences, pours.heldout.sequences), (1, 0));
     assert_eq!(pours.cross_pair.as_ref().map(|c| c.sequences), Some(1));
@@ -173,12 +191,12 @@ fn a_perception_trial_renders_streams_estimates_and_films_the_pour() {
     let pour = vol.join("pours/000");
     assert!(pour.join("pour.json").is_file() && pour.join("seq/meta.json").is_file());
     // A model fitted on what it does not have is refused.
-    let none = TrainVolume {
+    let none = FitConfig {
         pours: 0,
         fit_on: FitOn::Pours,
-        ..TrainVolume::new(root.clone())
+        ..FitConfig::new(root.clone())
     };
-    let err = volume::train(
+    let err = fit::fit(
         &none,
         &net,
         &info,
@@ -273,13 +291,13 @@ fn networks_that_cannot_pour_are_refused_by_what_they_lack() {
         std::fs::create_dir_all(&run).unwrap();
         let c = TrainConfig::paper(kind, task, dir.path().into(), liquids_data::Experiment::E4);
         std::fs::write(run.join("config.json"), serde_json::to_string(&c).unwrap()).unwrap();
-        let e = liquids_pour::perception::open_network(&run, &burn::tensor::Device::flex())
+        let e = liquids_pour::network::open_network(&run, &burn::tensor::Device::flex())
             .err()
             .unwrap()
             .to_string();
         assert!(e.contains(says), "{e}");
     }
-    let e = liquids_pour::perception::open_network(dir.path(), &burn::tensor::Device::flex())
+    let e = liquids_pour::network::open_network(dir.path(), &burn::tensor::Device::flex())
         .err()
         .unwrap()
         .to_string();

@@ -15,6 +15,7 @@ use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageDecoder, ImageEncoder};
 use liquids_data::plan::{Part, Splits};
 use liquids_data::real::{read_real, RealDatasetJson, Recording};
+use liquids_data::DatasetDir;
 use liquids_render::labels::{mask, Label, Target, Visible};
 use liquids_render::SequenceDir;
 use liquids_sim::files::{Existing, Staged};
@@ -359,7 +360,7 @@ pub fn import(
             why: "must be a plain directory name".into(),
         });
     }
-    let staged = Staged::begin(&root.join("sequences").join(&cfg.id))?;
+    let staged = Staged::begin(&DatasetDir::new(root).sequence(&cfg.id))?;
     let tmp = staged.path().to_path_buf();
     let r = import_into(rgb, thermal, calib_path, root, staged, cfg, progress);
     if r.is_err() && tmp.exists() {
@@ -371,10 +372,10 @@ pub fn import(
 /// The real dataset at `root` (a new one if there is none yet), refusing a recording already
 /// in it unless it is to be replaced.
 fn open_dataset(root: &Path, cfg: &ImportConfig) -> Result<RealDatasetJson> {
-    let ds = match std::fs::metadata(root.join("dataset.json")) {
+    let ds = match std::fs::metadata(DatasetDir::new(root).dataset_json()) {
         Ok(_) => read_real(root)
             .map_err(|e| Error::File {
-                path: root.join("dataset.json"),
+                path: DatasetDir::new(root).dataset_json(),
                 what: format!("not a dataset of real recordings: {e}"),
             })?
             .unwrap_or_default(),
@@ -382,7 +383,7 @@ fn open_dataset(root: &Path, cfg: &ImportConfig) -> Result<RealDatasetJson> {
     };
     if ds.recordings.iter().any(|r| r.id == cfg.id) && !cfg.replace {
         return Err(Error::File {
-            path: root.join("sequences").join(&cfg.id),
+            path: DatasetDir::new(root).sequence(&cfg.id),
             what: "this recording is already imported (pass --replace to import it again)".into(),
         });
     }
@@ -660,7 +661,7 @@ fn import_into(
     let tmp = staged.path().to_path_buf();
     let calib = Calibration::read(calib_path)?;
     let mut ds = open_dataset(root, cfg)?;
-    for d in ["rgb", "labels"] {
+    for d in [SequenceDir::RGB, SequenceDir::LABELS] {
         let p = tmp.join(d);
         std::fs::create_dir_all(&p).map_err(io_err(&p))?;
     }
@@ -731,7 +732,7 @@ fn import_into(
         frames_per_s: total as f64 / seconds,
         labels_note: liquids_data::real::LABELS_NOTE.into(),
     };
-    let meta = tmp.join("meta.json");
+    let meta = SequenceDir::new(&tmp).meta();
     let text = serde_json::to_string_pretty(&report).map_err(|e| Error::File {
         path: meta.clone(),
         what: e.to_string(),

@@ -9,13 +9,13 @@
 use std::path::Path;
 
 use liquids_render::sequence::ThermalMeta;
-use liquids_render::{render_sequence, RenderConfig};
+use liquids_render::{render_sequence, RenderConfig, SequenceDir};
 use serde::{Deserialize, Serialize};
 
 use crate::calibrate::{calibrate, CalibrationConfig};
 use crate::homography::{errors, Point};
 use crate::import::{import, label_iou, ImportConfig, ImportReport};
-use crate::{io_err, Error, Result};
+use crate::{Error, Result};
 
 /// The figures of a rig run (`rig.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -64,21 +64,18 @@ pub fn run_rig(
     let render_s = t.elapsed().as_secs_f64();
     progress("calibrating from the board");
     let cal = calibrate(
-        &seq.join("calibration/rgb.png"),
-        &seq.join("calibration/thermal.png"),
+        &SequenceDir::new(&seq).calibration().join("rgb.png"),
+        &SequenceDir::new(&seq).calibration().join("thermal.png"),
         None,
         calib,
     )?;
     let cal_path = out.join("calibration.json");
     cal.write(&cal_path)?;
     // Against the exact corners.
-    let tm_path = seq.join("thermal.json");
-    let tm: ThermalMeta =
-        serde_json::from_str(&std::fs::read_to_string(&tm_path).map_err(io_err(&tm_path))?)
-            .map_err(|e| Error::File {
-                path: tm_path.clone(),
-                what: e.to_string(),
-            })?;
+    let tm = ThermalMeta::read(&seq).map_err(|e| Error::File {
+        path: SequenceDir::new(&seq).thermal_meta(),
+        what: e.to_string(),
+    })?;
     let to_p =
         |v: &[[f32; 2]]| -> Vec<Point> { v.iter().map(|p| [p[0] as f64, p[1] as f64]).collect() };
     let e = errors(
@@ -93,15 +90,20 @@ pub fn run_rig(
     let mut ic = import_cfg.clone();
     ic.replace = true;
     let rep = import(
-        &seq.join("rgb"),
-        &seq.join("thermal"),
+        &SequenceDir::new(&seq).rgb_dir(),
+        &SequenceDir::new(&seq).thermal_dir(),
         &cal_path,
         &ds,
         &ic,
         &mut |_, _| {},
     )?;
     let first = rc.frames.map_or(0, |f| f[0]);
-    let (i, u) = label_iou(&ds.join("sequences").join(&ic.id), &seq, first, rep.frames)?;
+    let (i, u) = label_iou(
+        &liquids_data::DatasetDir::new(&ds).sequence(&ic.id),
+        &seq,
+        first,
+        rep.frames,
+    )?;
     let report = RigReport {
         render: rc,
         corners: cal.points,

@@ -349,7 +349,7 @@ fn a_spheres_label_covers_its_analytic_projected_disk() {
 fn cup_with_liquid() -> (TriMesh, TriMesh) {
     let cup = Container::new(ContainerKind::Cup);
     let scene = liquids_scene::Scene::new(SceneConfig::default()).unwrap();
-    let pts = liquids_sim::pour::seed_particles(&scene, 0.004, 0.0, 0);
+    let pts = liquids_sim::setup::seed_particles(&scene, 0.004, 0.0, 0);
     // seed_particles fills the source in its world pose at t = 0; bring them to the cup's frame.
     let pose = scene.source_pose(0.0);
     let local: Vec<Vec3> = pts.iter().map(|&p| pose.inverse_apply(p)).collect();
@@ -674,30 +674,49 @@ fn a_sequence_is_complete_deterministic_resumable_and_refuses_bad_input() {
     std::fs::write(corrupt.join("particles.lqp"), b"LQPFjunk").unwrap();
     let e = render_sequence(&corrupt, &dir.path().join("x2"), &cfg, &mut |_, _| {}).unwrap_err();
     assert!(format!("{e}").contains("corrupt"), "{e}");
-    for bad in [
-        RenderConfig {
-            width: 0,
-            ..cfg.clone()
-        },
-        RenderConfig {
-            height: 9000,
-            ..cfg.clone()
-        },
-        RenderConfig {
-            frames: Some([0, 99]),
-            ..cfg.clone()
-        },
-        RenderConfig {
-            cup_texture: 7,
-            ..cfg.clone()
-        },
-        RenderConfig {
-            ior: 0.5,
-            ..cfg.clone()
-        },
+    for (bad, culprit) in [
+        (
+            RenderConfig {
+                width: 0,
+                ..cfg.clone()
+            },
+            "width",
+        ),
+        (
+            RenderConfig {
+                height: 9000,
+                ..cfg.clone()
+            },
+            "height",
+        ),
+        (
+            RenderConfig {
+                frames: Some([0, 99]),
+                ..cfg.clone()
+            },
+            "99",
+        ),
+        (
+            RenderConfig {
+                cup_texture: 7,
+                ..cfg.clone()
+            },
+            "texture",
+        ),
+        (
+            RenderConfig {
+                ior: 0.5,
+                ..cfg.clone()
+            },
+            "ior",
+        ),
     ] {
         let e = render_sequence(&sim, &dir.path().join("x3"), &bad, &mut |_, _| {}).unwrap_err();
-        assert!(!format!("{e}").is_empty());
+        assert!(format!("{e}").contains(culprit), "{culprit}: {e}");
+        assert!(
+            !dir.path().join("x3").exists(),
+            "{culprit}: a sequence was left"
+        );
     }
     for cut in [-0.1, 1.0, f32::NAN, f32::INFINITY] {
         let bad = RenderConfig {

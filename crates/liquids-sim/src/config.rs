@@ -76,7 +76,7 @@ pub struct SimConfig {
     /// these limits, instead of `scene.trajectory`: the tilts taken are in `poses.json` and
     /// `actions.csv`. Absent for a fixed trajectory.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub control: Option<crate::controlled::TiltLimits>,
+    pub control: Option<TiltLimits>,
 }
 
 impl SimConfig {
@@ -192,4 +192,65 @@ pub struct SimReport {
     /// Rayon threads used (in `timing.json`).
     #[serde(skip)]
     pub threads: usize,
+}
+
+/// What the source's motion may do: a robot's wrist, or the paper's pours (which turn at
+/// 9-20 deg/s).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TiltLimits {
+    /// Largest tilt speed (deg/s), either way.
+    pub max_speed_deg_s: f64,
+    /// Largest change of tilt speed (deg/s^2).
+    pub max_accel_deg_s2: f64,
+    /// Largest tilt (degrees; 0 upright, 90 on its side).
+    pub max_tilt_deg: f64,
+}
+
+impl Default for TiltLimits {
+    fn default() -> Self {
+        TiltLimits {
+            max_speed_deg_s: 30.0,
+            max_accel_deg_s2: 90.0,
+            max_tilt_deg: 150.0,
+        }
+    }
+}
+
+impl TiltLimits {
+    /// Checks that every limit is positive and finite (the tilt at most 180 degrees).
+    pub fn validate(&self) -> Result<()> {
+        for (v, name) in [
+            (self.max_speed_deg_s, "max_speed_deg_s"),
+            (self.max_accel_deg_s2, "max_accel_deg_s2"),
+            (self.max_tilt_deg, "max_tilt_deg"),
+        ] {
+            if !(v.is_finite() && v > 0.0) || (name == "max_tilt_deg" && v > 180.0) {
+                return Err(Error::BadParameter { name, value: v });
+            }
+        }
+        Ok(())
+    }
+
+    /// The rate (deg/s) the source turns at over the next `dt` s, given the commanded rate, the
+    /// current rate and tilt: within the speed limit; braking ahead of upright and of
+    /// `max_tilt_deg` (at most `sqrt(2 a d)` at distance `d`); within the acceleration limit;
+    /// and never beyond either end. The acceleration limit holds on every frame but the one
+    /// that arrives at an end, which covers the remaining distance (under one frame of
+    /// braking) within the frame.
+    pub fn apply(&self, commanded: f64, rate: f64, tilt: f64, dt: f64) -> f64 {
+        let c = if commanded.is_finite() {
+            commanded
+        } else {
+            0.0
+        };
+        let a = self.max_accel_deg_s2;
+        let dv = a * dt;
+        let (down, up) = (tilt.max(0.0), (self.max_tilt_deg - tilt).max(0.0));
+        let r = c
+            .clamp(-self.max_speed_deg_s, self.max_speed_deg_s)
+            .clamp(-(2.0 * a * down).sqrt(), (2.0 * a * up).sqrt())
+            .clamp(rate - dv, rate + dv);
+        r.clamp(-down / dt, up / dt)
+    }
 }

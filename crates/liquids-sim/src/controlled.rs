@@ -1,7 +1,7 @@
 //! Pours whose tilt a controller sets frame by frame, instead of a fixed trajectory (the
 //! closed-loop pouring of `liquids-pour`).
 //!
-//! [`ControlledPour::begin`] seeds and settles the liquid as [`crate::pour::simulate`] does and
+//! [`ControlledPour::begin`] seeds and settles the liquid as [`crate::scripted::simulate`] does and
 //! records frame 0. Each [`ControlledPour::step`] takes a commanded tilt rate (deg/s), limits
 //! it by [`TiltLimits`] (speed, acceleration, tilt range), and advances one output frame
 //! (`1 / fps` s) with the source turning at that rate, linearly in time within the frame.
@@ -17,10 +17,9 @@ use std::time::Instant;
 
 use glam::Vec3;
 use liquids_scene::{FramePoses, Scene};
-use serde::{Deserialize, Serialize};
 
 use crate::collider::Collider;
-use crate::config::{SimConfig, SimReport};
+use crate::config::{SimConfig, SimReport, TiltLimits};
 use crate::files::{Existing, Staged};
 use crate::frames::FramesWriter;
 use crate::pbf::{Fluid, SolverStats};
@@ -30,67 +29,6 @@ use crate::{write_atomic, Error, Result};
 
 /// The file of the controller's actions in a controlled simulation's directory.
 pub const ACTIONS_FILE: &str = "actions.csv";
-
-/// What the source's motion may do: a robot's wrist, or the paper's pours (which turn at
-/// 9-20 deg/s).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TiltLimits {
-    /// Largest tilt speed (deg/s), either way.
-    pub max_speed_deg_s: f64,
-    /// Largest change of tilt speed (deg/s^2).
-    pub max_accel_deg_s2: f64,
-    /// Largest tilt (degrees; 0 upright, 90 on its side).
-    pub max_tilt_deg: f64,
-}
-
-impl Default for TiltLimits {
-    fn default() -> Self {
-        TiltLimits {
-            max_speed_deg_s: 30.0,
-            max_accel_deg_s2: 90.0,
-            max_tilt_deg: 150.0,
-        }
-    }
-}
-
-impl TiltLimits {
-    /// Checks that every limit is positive and finite (the tilt at most 180 degrees).
-    pub fn validate(&self) -> Result<()> {
-        for (v, name) in [
-            (self.max_speed_deg_s, "max_speed_deg_s"),
-            (self.max_accel_deg_s2, "max_accel_deg_s2"),
-            (self.max_tilt_deg, "max_tilt_deg"),
-        ] {
-            if !(v.is_finite() && v > 0.0) || (name == "max_tilt_deg" && v > 180.0) {
-                return Err(Error::BadParameter { name, value: v });
-            }
-        }
-        Ok(())
-    }
-
-    /// The rate (deg/s) the source turns at over the next `dt` s, given the commanded rate, the
-    /// current rate and tilt: within the speed limit; braking ahead of upright and of
-    /// `max_tilt_deg` (at most `sqrt(2 a d)` at distance `d`); within the acceleration limit;
-    /// and never beyond either end. The acceleration limit holds on every frame but the one
-    /// that arrives at an end, which covers the remaining distance (under one frame of
-    /// braking) within the frame.
-    pub fn apply(&self, commanded: f64, rate: f64, tilt: f64, dt: f64) -> f64 {
-        let c = if commanded.is_finite() {
-            commanded
-        } else {
-            0.0
-        };
-        let a = self.max_accel_deg_s2;
-        let dv = a * dt;
-        let (down, up) = (tilt.max(0.0), (self.max_tilt_deg - tilt).max(0.0));
-        let r = c
-            .clamp(-self.max_speed_deg_s, self.max_speed_deg_s)
-            .clamp(-(2.0 * a * down).sqrt(), (2.0 * a * up).sqrt())
-            .clamp(rate - dv, rate + dv);
-        r.clamp(-down / dt, up / dt)
-    }
-}
 
 /// One frame's action: commanded and applied tilt rate, and the tilt it led to.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -165,7 +103,7 @@ impl ControlledPour {
     pub fn begin(cfg: &SimConfig, limits: TiltLimits, out: &Path) -> Result<ControlledPour> {
         cfg.validate()?;
         limits.validate()?;
-        crate::pour::clear_empty_output(out)?;
+        crate::setup::clear_empty_output(out)?;
         let mut cfg = cfg.clone();
         cfg.control = Some(limits);
         let started = Instant::now();
@@ -178,14 +116,14 @@ impl ControlledPour {
             let a = p.read().map(|p| p.angle(t)).unwrap_or(0.0);
             s.source_pose_at(a)
         });
-        let mut colliders = crate::pour::scene_colliders(&scene);
+        let mut colliders = crate::setup::scene_colliders(&scene);
         colliders[0] = Collider::new("source", Arc::new(scene.source.clone()), motion);
-        let x0 = crate::pour::seed_particles(&scene, cfg.solver.spacing, cfg.jitter, cfg.seed);
+        let x0 = crate::setup::seed_particles(&scene, cfg.solver.spacing, cfg.jitter, cfg.seed);
         let mut fluid = Fluid::new(x0, cfg.solver.clone())?;
-        crate::pour::settle(&mut fluid, &colliders, cfg.settle_seconds)?;
+        crate::setup::settle(&mut fluid, &colliders, cfg.settle_seconds)?;
         let staged = Staged::begin(out)?;
         let writer = FramesWriter::create(
-            &staged.path().join("particles.lqp"),
+            &staged.path().join(crate::frames::PARTICLES_FILE),
             fluid.len(),
             cfg.fps as f32,
             true,
@@ -342,7 +280,7 @@ impl ControlledPour {
                 .chain(actions.iter().map(|a| a.tilt_deg))
                 .collect();
             let end_pose = scene.source_pose_at(tilts[tilts.len() - 1]);
-            let report = crate::pour::report(&scene, &fluid, &stats, frames, &end_pose, started);
+            let report = crate::setup::report(&scene, &fluid, &stats, frames, &end_pose, started);
             let poses = PosesFile {
                 fps: cfg.fps,
                 frames: tilts
@@ -357,7 +295,7 @@ impl ControlledPour {
                     })
                     .collect(),
             };
-            let geometry = crate::pour::geometry(&scene);
+            let geometry = crate::setup::geometry(&scene);
             write_atomic(&dir.join(ACTIONS_FILE), actions_csv(&actions).as_bytes())?;
             crate::volumes::write(&dir, &volumes)?;
             write_outputs(&dir, &cfg, &poses, geometry, &report)?;

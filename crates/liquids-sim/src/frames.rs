@@ -27,6 +27,9 @@ use half::f16;
 
 use crate::{io_err, Error, Result};
 
+/// The particle file's name in a simulation directory.
+pub const PARTICLES_FILE: &str = "particles.lqp";
+
 /// File magic.
 pub const MAGIC: [u8; 4] = *b"LQPF";
 /// Format version written by this code.
@@ -158,7 +161,7 @@ impl FramesReader {
     /// Opens a particle file (or a simulation directory holding `particles.lqp`).
     pub fn open(path: &Path) -> Result<Self> {
         let path = if path.is_dir() {
-            path.join("particles.lqp")
+            path.join(PARTICLES_FILE)
         } else {
             path.to_path_buf()
         };

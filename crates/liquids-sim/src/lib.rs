@@ -6,7 +6,9 @@
 //! - [`akinci`]: its adhesion to solids (Akinci et al. 2013);
 //! - [`collider`]: solids and continuous collision;
 //! - [`config`]: what determines a simulation ([`SimConfig`], [`Preset`]) and its figures;
-//! - [`pour`]: a pouring scene from `liquids-scene` simulated end to end ([`simulate`]);
+//! - [`scripted`]: a pouring scene from `liquids-scene` simulated end to end along its scripted
+//!   trajectory ([`simulate`]); [`setup`] holds what it shares with [`controlled`] (colliders,
+//!   seeding, settling, the quality figures);
 //! - [`controlled`]: the same scene with the tilt set frame by frame by a controller;
 //! - [`foreign`]: pours simulated by other solvers: the request they are given and the import
 //!   of their frames into a simulation directory;
@@ -33,7 +35,8 @@ pub mod frames;
 pub mod kernel;
 pub mod neighbors;
 pub mod pbf;
-pub mod pour;
+pub mod scripted;
+pub mod setup;
 pub mod sim_dir;
 pub mod volumes;
 
@@ -41,7 +44,7 @@ pub use collider::{Collider, Motion};
 pub use config::{Preset, SimConfig, SimReport};
 pub use frames::{Frame, FramesReader, FramesWriter};
 pub use pbf::{Fluid, SolverConfig, SolverStats};
-pub use pour::simulate;
+pub use scripted::simulate;
 
 /// The version of this code, written into every output.
 pub const CODE_VERSION: &str = concat!("liquids-sim ", env!("CARGO_PKG_VERSION"));

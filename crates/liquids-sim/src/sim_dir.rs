@@ -44,7 +44,7 @@ pub struct SimMeta {
     /// Set when another solver made the frames and they were imported
     /// ([`crate::foreign`]); absent for ours.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub imported: Option<crate::foreign::Imported>,
+    pub imported: Option<crate::foreign::request::Imported>,
 }
 
 /// Scene geometry derived from the configuration, recorded for later stages.
@@ -149,7 +149,7 @@ pub(crate) fn write_outputs_of(
     poses: &PosesFile,
     geometry: Geometry,
     report: &SimReport,
-    imported: Option<&crate::foreign::Imported>,
+    imported: Option<&crate::foreign::request::Imported>,
 ) -> Result<()> {
     let poses_path = dir.join("poses.json");
     write_json(&poses_path, poses)?;
@@ -160,7 +160,7 @@ pub(crate) fn write_outputs_of(
         config: cfg.clone(),
         geometry,
         files: Files {
-            particles: "particles.lqp".into(),
+            particles: crate::frames::PARTICLES_FILE.into(),
             poses: "poses.json".into(),
             ply: cfg.export_ply.then(|| "ply".into()),
         },

@@ -13,7 +13,7 @@
 //! particle carries at rest density). These are the truths of the pouring task: how much has
 //! been poured (`target_ml`), how much is left (`source_ml`), how much was spilled.
 //!
-//! This module owns the file: [`crate::pour::simulate`] writes it; [`read`] reads it, and
+//! This module owns the file: [`crate::scripted::simulate`] writes it; [`read`] reads it, and
 //! [`read_or_measure`] also serves simulation directories made before it existed, by measuring
 //! their particle frames.
 

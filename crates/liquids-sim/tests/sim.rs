@@ -3,7 +3,8 @@
 use std::path::Path;
 
 use liquids_scene::{ContainerKind, SceneConfig, Trajectory};
-use liquids_sim::controlled::{self, ControlledPour, TiltLimits};
+use liquids_sim::config::TiltLimits;
+use liquids_sim::controlled::{self, ControlledPour};
 use liquids_sim::dam_break::{self, DamBreakConfig};
 use liquids_sim::sim_dir::{read_meta, read_poses};
 use liquids_sim::volumes;
@@ -210,7 +211,8 @@ fn bad_settings_are_refused_before_anything_is_written() {
         spacing: -1.0,
         ..cfg.solver
     };
-    assert!(simulate(&cfg, &out, &mut |_| {}).is_err());
+    let e = simulate(&cfg, &out, &mut |_| {}).unwrap_err().to_string();
+    assert!(e.contains("spacing"), "{e}");
     assert!(!out.exists());
     // An existing output is never overwritten (an empty directory may be used).
     std::fs::create_dir(&out).unwrap();
@@ -403,7 +405,8 @@ fn a_droplet_run_measures_its_axes_against_rayleigh() {
     // Without surface tension there is nothing to measure.
     let mut off = quick.clone();
     off.solver.surface_tension = 0.0;
-    assert!(droplet::run(&off, &mut |_, _| {}).is_err());
+    let e = droplet::run(&off, &mut |_, _| {}).unwrap_err().to_string();
+    assert!(e.contains("surface_tension"), "{e}");
     // A radius under 4 spacings is refused.
     let small = DropletConfig {
         radius_m: 0.02,

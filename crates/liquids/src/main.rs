@@ -66,7 +66,7 @@ fn main() {
         Command::Eval(a) => cmd::eval::run(a, cli.quiet),
         Command::Compare(a) => cmd::compare::run(a),
         Command::Real(a) => cmd::real::run(a, cli.quiet),
-        Command::Experiment(a) => cmd::experiment::run_cmd(a, cli.quiet),
+        Command::Experiment(a) => cmd::experiment::run(a, cli.quiet),
         Command::Bench(a) => cmd::bench::run(a, cli.quiet),
         Command::Validate(a) => cmd::validate::run(a, cli.quiet),
         Command::Pour(a) => cmd::pour::run(a, cli.quiet),

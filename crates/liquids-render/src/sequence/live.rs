@@ -9,7 +9,8 @@ use std::time::Instant;
 use glam::Vec3;
 use liquids_scene::{FramePoses, Scene};
 
-use super::{RenderConfig, SceneAssets};
+use super::assets::SceneAssets;
+use super::config::RenderConfig;
 use crate::background::{Video, PLANE_BEHIND};
 use crate::bvh::Bvh;
 use crate::camera::{sample_pattern, Camera};

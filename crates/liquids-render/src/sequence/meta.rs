@@ -35,7 +35,7 @@ pub struct RenderMeta {
 impl RenderMeta {
     /// Reads the `meta.json` of the sequence directory `dir`.
     pub fn read(dir: &std::path::Path) -> crate::Result<RenderMeta> {
-        let path = crate::SequenceDir::new(dir).meta();
+        let path = crate::sequence_dir::SequenceDir::new(dir).meta();
         let text = std::fs::read_to_string(&path).map_err(crate::io_err(&path))?;
         serde_json::from_str(&text).map_err(|source| crate::Error::Json { path, source })
     }
@@ -126,4 +126,23 @@ pub struct ThermalMeta {
     pub board_corners_rgb: Vec<[f32; 2]>,
     /// The same corners in the thermal image, exact.
     pub board_corners_thermal: Vec<[f32; 2]>,
+}
+
+impl ThermalMeta {
+    /// Reads the `thermal.json` of the sequence directory `dir`.
+    pub fn read(dir: &std::path::Path) -> crate::Result<ThermalMeta> {
+        let path = crate::sequence_dir::SequenceDir::new(dir).thermal_meta();
+        let text = std::fs::read_to_string(&path).map_err(crate::io_err(&path))?;
+        serde_json::from_str(&text).map_err(|source| crate::Error::Json { path, source })
+    }
+
+    /// Writes the `thermal.json` of the sequence directory `dir`.
+    pub fn write(&self, dir: &std::path::Path) -> crate::Result<()> {
+        let path = crate::sequence_dir::SequenceDir::new(dir).thermal_meta();
+        let text = serde_json::to_string_pretty(self).map_err(|source| crate::Error::Json {
+            path: path.clone(),
+            source,
+        })?;
+        std::fs::write(&path, text).map_err(crate::io_err(&path))
+    }
 }

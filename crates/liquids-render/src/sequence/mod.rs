@@ -16,6 +16,7 @@ pub use crate::background::PLANE_BEHIND;
 use crate::bvh::Bvh;
 use crate::camera::sample_pattern;
 pub use crate::camera::MAX_SIDE;
+use crate::sequence_dir::SequenceDir;
 use crate::surface;
 use crate::texture;
 use crate::thermal as thermal_cam;
@@ -73,11 +74,11 @@ pub fn render_sequence(
         legend: Legend::default(),
     };
     let meta_json = serde_json::to_string_pretty(&meta).map_err(|source| Error::Json {
-        path: out.join("meta.json"),
+        path: SequenceDir::new(out).meta(),
         source,
     })?;
     // Finished already?
-    let meta_path = out.join("meta.json");
+    let meta_path = SequenceDir::new(out).meta();
     if meta_path.exists() {
         let old = std::fs::read_to_string(&meta_path).map_err(io_err(&meta_path))?;
         if old == meta_json {
@@ -150,7 +151,7 @@ pub fn render_sequence(
     let mut first_liquid = Some(first_liquid?);
     let staged = Staged::begin(out)?;
     let tmp = staged.path().to_path_buf();
-    for sub in ["rgb", "labels", "depth"] {
+    for sub in SequenceDir::FRAME_FOLDERS {
         let d = tmp.join(sub);
         std::fs::create_dir_all(&d).map_err(io_err(&d))?;
     }
@@ -275,7 +276,7 @@ pub fn render_sequence(
         source,
     })?;
     std::fs::write(&timing_path, timing_json).map_err(io_err(&timing_path))?;
-    let mp = tmp.join("meta.json");
+    let mp = SequenceDir::new(&tmp).meta();
     std::fs::write(&mp, &meta_json).map_err(io_err(&mp))?;
     staged.commit(Existing::ReplaceEmpty)?;
     Ok(RenderReport {

@@ -52,8 +52,9 @@ pub(super) fn write_thermal_rig(
     let mut world = assets.world(poses, None, None);
     world.instances.retain(|i| i.object == Object::Table);
     world.instances.push(board.instance());
-    let cal = dir.join("calibration");
-    for d in [cal.clone(), dir.join("thermal")] {
+    let seq = SequenceDir::new(dir);
+    let cal = seq.calibration();
+    for d in [cal.clone(), seq.thermal_dir()] {
         std::fs::create_dir_all(&d).map_err(io_err(&d))?;
     }
     let rgb = trace::render_rgb(&world, camera, samples);
@@ -80,12 +81,7 @@ pub(super) fn write_thermal_rig(
         board_corners_rgb: project(camera),
         board_corners_thermal: project(&tcam),
     };
-    let p = dir.join("thermal.json");
-    let text = serde_json::to_string_pretty(&meta).map_err(|source| Error::Json {
-        path: p.clone(),
-        source,
-    })?;
-    std::fs::write(&p, text).map_err(io_err(&p))?;
+    meta.write(dir)?;
     Ok((t.clone(), tcam))
 }
 
@@ -140,6 +136,10 @@ pub(super) fn make_preview(dir: &Path, fps: f64) -> std::result::Result<(), Stri
         return Err("ffmpeg not available".into());
     }
     encoder
-        .write_mp4(&dir.join("rgb"), fps, &dir.join("preview.mp4"))
+        .write_mp4(
+            &SequenceDir::new(dir).rgb_dir(),
+            fps,
+            &SequenceDir::new(dir).preview(),
+        )
         .map_err(|e| e.to_string())
 }

@@ -6,6 +6,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use liquids_data::reader::{shuffled, Dataset, FrameDataset, Input, Loader, RunDataset, Target};
+use liquids_nets::run_dir::RunDir;
 
 #[derive(Parser)]
 pub struct Args {
@@ -129,8 +130,10 @@ fn experiment_networks(dir: &std::path::Path) -> Result<Vec<liquids_eval::cross_
     let mut names: Vec<String> = std::fs::read_dir(&runs)
         .with_context(|| format!("reading {}", runs.display()))?
         .filter_map(|e| e.ok())
-        .filter(|e| e.path().join("config.json").is_file())
-        .filter(|e| liquids_nets::training::latest_checkpoint(&e.path()).is_ok())
+        .filter(|e| {
+            let run = RunDir::new(e.path());
+            run.exists() && run.latest_checkpoint().is_ok()
+        })
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .collect();
     names.sort();

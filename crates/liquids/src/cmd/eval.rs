@@ -99,9 +99,9 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
         write_report(&acc, &a.out).with_context(|| format!("writing {}", a.out.display()))?
     } else {
         let ckpt = match (&a.run, &a.checkpoint) {
-            (Some(run), _) => liquids_nets::training::latest_checkpoint(run)
-                .with_context(|| format!("{}: no checkpoint", run.display()))?
-                .join("weights.safetensors"),
+            (Some(run), _) => liquids_nets::run_dir::RunDir::new(run)
+                .latest_weights()
+                .with_context(|| format!("{}: no checkpoint", run.display()))?,
             (None, Some(c)) => c.clone(),
             (None, None) => anyhow::bail!(
                 "give --predictions and --labels, or --run / --checkpoint with --dataset"
@@ -214,7 +214,8 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
 
 /// The task a training run was trained for (its `config.json`).
 fn run_task(run: &std::path::Path) -> Result<Target> {
-    let cfg = liquids_nets::training::read_config(run)
+    let cfg = liquids_nets::run_dir::RunDir::new(run)
+        .config()
         .with_context(|| format!("reading the run {}", run.display()))?;
     Ok(cfg.task)
 }

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Parser;
 use liquids_data::Experiment;
-use liquids_eval::experiment::{run, ExperimentPreset};
+use liquids_eval::experiment::{self, ExperimentPreset};
 
 #[derive(Parser)]
 pub struct Args {
@@ -28,7 +28,7 @@ pub struct Args {
     out: Option<PathBuf>,
 }
 
-pub fn run_cmd(a: Args, quiet: bool) -> Result<()> {
+pub fn run(a: Args, quiet: bool) -> Result<()> {
     let which: Vec<Experiment> = if a.which == "all" {
         Experiment::ALL.to_vec()
     } else {
@@ -73,7 +73,7 @@ pub fn run_cmd(a: Args, quiet: bool) -> Result<()> {
         anyhow::bail!("--out is required")
     };
     let device = super::train::device(&a.device)?;
-    let rows = run(&which, &preset, &out, &device, &mut |m| {
+    let rows = experiment::run(&which, &preset, &out, &device, &mut |m| {
         if !quiet {
             eprintln!("[experiment] {m}");
         }

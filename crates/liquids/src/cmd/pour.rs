@@ -7,9 +7,12 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use liquids_data::Experiment;
 use liquids_nets::Net;
-use liquids_pour::perception::{self, FilterConfig, NetworkInfo, Perceiver, Watcher};
-use liquids_pour::trial::{self, Estimator, Mode, PerceptionSettings, PourResult, TrialConfig};
-use liquids_pour::volume::{FitOn, TrainVolume, VolumeModel};
+use liquids_pour::estimator::Estimator;
+use liquids_pour::fit::FitConfig;
+use liquids_pour::network::{open_network, NetworkInfo};
+use liquids_pour::perception::{FilterConfig, Perceiver, Watcher};
+use liquids_pour::trial::{self, Mode, PerceptionSettings, PourResult, TrialConfig};
+use liquids_pour::volume::{FitOn, VolumeModel};
 use liquids_render::View;
 use liquids_scene::Trajectory;
 use liquids_sim::Preset;
@@ -89,7 +92,7 @@ impl Perception {
             );
         };
         let device = super::train::device(&self.device)?;
-        let (net, info) = perception::open_network(ckpt, &device)
+        let (net, info) = open_network(ckpt, &device)
             .with_context(|| format!("--checkpoint {}", ckpt.display()))?;
         let model =
             VolumeModel::read(vol).with_context(|| format!("--volume-model {}", vol.display()))?;
@@ -243,7 +246,7 @@ fn run_trial(
             ));
             Ok(e)
         }
-        fn spent(&self) -> (perception::PerceptionTiming, f64) {
+        fn spent(&self) -> (liquids_pour::estimator::PerceptionTiming, f64) {
             self.inner.spent()
         }
         fn finish(&mut self, out: &Path) -> liquids_pour::Result<()> {
@@ -411,20 +414,20 @@ fn bench(b: Bench, quiet: bool) -> Result<()> {
 
 fn train_volume(t: TrainVolumeArgs, quiet: bool) -> Result<()> {
     let device = super::train::device(&t.device)?;
-    let (net, info) = perception::open_network(&t.checkpoint, &device)
+    let (net, info) = open_network(&t.checkpoint, &device)
         .with_context(|| format!("--checkpoint {}", t.checkpoint.display()))?;
     let pb = bar(0, "steps", quiet);
     pb.set_prefix("volume model");
-    let cfg = TrainVolume {
+    let cfg = FitConfig {
         split: t.split,
         view: t.view,
         ridge: t.ridge,
         pours: t.pours,
         fit_on: t.fit_on,
         source_grow_px: t.source_grow_px,
-        ..TrainVolume::new(t.dataset.clone())
+        ..FitConfig::new(t.dataset.clone())
     };
-    let m = liquids_pour::volume::train(&cfg, &net, &info, &device, &t.out, &mut |done, total| {
+    let m = liquids_pour::fit::fit(&cfg, &net, &info, &device, &t.out, &mut |done, total| {
         pb.set_length(total as u64);
         pb.set_position(done as u64);
     })

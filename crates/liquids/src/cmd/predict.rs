@@ -60,16 +60,9 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
         .map(str::parse::<ModelKind>)
         .transpose()
         .context("--model")?;
-    let ckpt = if a.checkpoint.is_dir() {
-        let d = if a.checkpoint.join("weights.safetensors").exists() {
-            a.checkpoint.clone()
-        } else {
-            liquids_nets::training::latest_checkpoint(&a.checkpoint)?
-        };
-        d.join("weights.safetensors")
-    } else {
-        a.checkpoint.clone()
-    };
+    let ckpt = liquids_nets::run_dir::resolve(&a.checkpoint)
+        .with_context(|| format!("--checkpoint {}", a.checkpoint.display()))?
+        .weights;
     let net = checkpoint::load(&ckpt, None, kind, &dev)
         .with_context(|| format!("loading {}", ckpt.display()))?;
     let cfg = net.config();
@@ -82,8 +75,9 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     // A dataset sequence: its colour frames, and its labels for the side-by-side video.
-    let (source, labels) = if a.input.join("rgb").is_dir() {
-        (a.input.join("rgb"), Some(a.input.join("labels")))
+    let seq = liquids_render::SequenceDir::new(&a.input);
+    let (source, labels) = if seq.rgb_dir().is_dir() {
+        (seq.rgb_dir(), Some(seq.labels_dir()))
     } else {
         (a.input.clone(), None)
     };

@@ -167,7 +167,7 @@ fn thermal_config(a: &Args) -> Result<Option<ThermalConfig>> {
 pub fn run(a: Args, quiet: bool) -> Result<()> {
     let mut cfg = config(&a)?;
     if let Some([first, usize::MAX]) = cfg.frames {
-        let n = liquids_sim::FramesReader::open(&a.sim.join("particles.lqp"))
+        let n = liquids_sim::FramesReader::open(&a.sim.join(liquids_sim::frames::PARTICLES_FILE))
             .with_context(|| format!("reading simulation {}", a.sim.display()))?
             .len();
         cfg.frames = Some([first, n]);

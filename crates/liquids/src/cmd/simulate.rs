@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::{Parser, ValueEnum};
 use liquids_scene::{ContainerKind, SceneConfig, Trajectory};
-use liquids_sim::pour::{self, Progress};
+use liquids_sim::scripted::{self, Progress};
 use liquids_sim::{Preset, SimConfig, SimReport};
 
 use crate::names::names;
@@ -115,7 +115,7 @@ fn one(cfg: &SimConfig, out: &Path, label: &str, quiet: bool) -> Result<Option<S
     }
     let pb = bar(cfg.frames() as u64, "frames", quiet);
     pb.set_prefix(label.to_string());
-    let report = pour::simulate(cfg, out, &mut |p| match p {
+    let report = scripted::simulate(cfg, out, &mut |p| match p {
         Progress::Settling => pb.set_message("settling"),
         Progress::Frame { done, .. } => {
             pb.set_message("");

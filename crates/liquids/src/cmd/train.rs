@@ -176,7 +176,7 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
     let dev = device(&a.device)?;
     let pb = bar(0, "it", quiet);
     pb.set_prefix("train");
-    let mut progress = |m: &liquids_nets::training::Metric| {
+    let mut progress = |m: &liquids_nets::run_dir::Metric| {
         pb.set_position(m.iteration as u64);
         match (m.heldout_loss, m.heldout_f1) {
             (Some(l), f1) => pb.set_message(format!(
@@ -207,7 +207,8 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         .context("--eval-every")
     };
     let (run, state) = if let Some(run) = &a.resume {
-        let cfg = liquids_nets::training::read_config(run)
+        let cfg = liquids_nets::run_dir::RunDir::new(run)
+            .config()
             .with_context(|| format!("reading the run {}", run.display()))?;
         pb.set_length(a.iterations.unwrap_or(cfg.iterations) as u64);
         let held = subset(&cfg)?;
@@ -297,7 +298,9 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         run.display(),
         state.iteration,
         state.loss,
-        liquids_nets::training::latest_checkpoint(&run)?.display()
+        liquids_nets::run_dir::RunDir::new(&run)
+            .latest_checkpoint()?
+            .display()
     );
     Ok(())
 }

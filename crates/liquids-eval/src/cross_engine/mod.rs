@@ -36,251 +36,33 @@
 //! peers run as child processes of the Python given (`bench/peer/cross-engine/setup.sh`
 //! installs them); they are never a dependency of the product.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
 
 use burn::tensor::Device;
-use liquids_data::generate::{sequence_dir, sim_dir};
 use liquids_data::plan::{read_dataset_json, Splits};
-use liquids_data::{DatasetJson, Experiment, Part, SequenceEntry};
-use liquids_nets::training::Task;
+use liquids_data::{DatasetDir, DatasetJson, Experiment, Part, SequenceEntry};
+use liquids_nets::run_dir::{InitRecord, RunDir};
 use liquids_render::sequence_dir::{frame_file, SequenceDir};
 use liquids_sim::foreign::{self, ForeignSettings};
-use serde::{Deserialize, Serialize};
 
-use crate::compare::Verdict;
 use crate::evaluation::{evaluate_into, read_sequences};
-use crate::grid::{compose_grid, read_selection};
-use crate::metric::{bootstrap, bootstrap_difference, Accumulator};
+use crate::grid::read_selection;
+use crate::metric::Accumulator;
 use crate::qualitative::QualitativeOptions;
 use crate::visual::VideoEncoder;
-use crate::{write_atomic, write_json, write_png, Error, Result};
+use crate::{write_atomic, write_json, Error, Result};
 
-/// In each evaluation directory: the weights file it scored and their SHA-256
-/// (`liquids_nets::training::InitRecord`), so a network retrained under the same name is
-/// scored anew.
-pub const NETWORK_FILE: &str = "network.json";
+mod config;
+mod report;
+mod results;
 
-/// The slack the table is given at (pixels).
-pub const SLACK: f64 = 2.0;
-
-/// The four cells, in table order.
-pub const CELLS: [Cell; 4] = [
-    Cell {
-        name: "ours-ours",
-        foreign_solver: false,
-        foreign_renderer: false,
-    },
-    Cell {
-        name: "ours-mitsuba",
-        foreign_solver: false,
-        foreign_renderer: true,
-    },
-    Cell {
-        name: "sph-ours",
-        foreign_solver: true,
-        foreign_renderer: false,
-    },
-    Cell {
-        name: "sph-mitsuba",
-        foreign_solver: true,
-        foreign_renderer: true,
-    },
-];
-
-/// One cell of the 2x2.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Cell {
-    /// Its directory name.
-    pub name: &'static str,
-    /// Simulated by SPlisHSPlasH.
-    pub foreign_solver: bool,
-    /// Rendered by Mitsuba 3.
-    pub foreign_renderer: bool,
-}
-
-impl Cell {
-    fn solver(&self) -> &'static str {
-        if self.foreign_solver {
-            "SPlisHSPlasH DFSPH"
-        } else {
-            "ours (PBF)"
-        }
-    }
-
-    fn renderer(&self) -> &'static str {
-        if self.foreign_renderer {
-            "Mitsuba 3 path tracer"
-        } else {
-            "ours"
-        }
-    }
-}
-
-/// A network to score: a name and its training run.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Network {
-    /// Its name in the table (`e1-lstm`).
-    pub name: String,
-    /// Its run directory (latest checkpoint; its task from `config.json`).
-    pub run: PathBuf,
-    /// Its in-domain evaluation (`summary.json` of its test split), when known.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub in_domain: Option<PathBuf>,
-}
-
-/// What the benchmark runs on.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct CrossEngineConfig {
-    /// The dataset whose held-out sequences are the scenes.
-    pub dataset: PathBuf,
-    /// Held-out sequences taken (E1 test sequences with liquid, round-robin over the test
-    /// simulations in id order).
-    pub sequences: usize,
-    /// The networks scored.
-    pub networks: Vec<Network>,
-    /// The Python that has `mitsuba` and `pysplishsplash` (see `bench/peer/cross-engine`).
-    pub python: PathBuf,
-    /// The folder of the peer scripts (`splishsplash_pour.py`, `mitsuba_sequence.py`).
-    pub peers: PathBuf,
-    /// Mitsuba's samples per pixel.
-    pub spp: u32,
-    /// What SPlisHSPlasH is asked for; `None`: water at the dataset's particle spacing
-    /// ([`ForeignSettings::water`]).
-    pub solver: Option<ForeignSettings>,
-    /// Threads of the foreign solver (OpenMP).
-    pub solver_threads: usize,
-    /// Bootstrap resamples of the test sequences for the intervals.
-    pub resamples: usize,
-    /// Seed of the resamples and of Mitsuba's sampler and palette.
-    pub seed: u64,
-}
-
-impl CrossEngineConfig {
-    /// The benchmark of `networks` on `dataset`: 8 sequences, 16 spp, 1000 resamples.
-    pub fn new(dataset: PathBuf, networks: Vec<Network>, python: PathBuf, peers: PathBuf) -> Self {
-        CrossEngineConfig {
-            dataset,
-            sequences: 8,
-            networks,
-            python,
-            peers,
-            spp: 16,
-            solver: None,
-            solver_threads: 2,
-            resamples: 1000,
-            seed: 0,
-        }
-    }
-}
-
-/// What the benchmark reports as it goes.
-#[derive(Clone, Debug)]
-pub enum Progress {
-    /// A stage began (what it does).
-    Stage(String),
-}
-
-/// One network in one cell.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct CellScore {
-    /// The cell.
-    pub cell: String,
-    /// Test sequences scored.
-    pub sequences: usize,
-    /// Best F1 at [`SLACK`].
-    pub best_f1: Option<f64>,
-    /// Its 95 % bootstrap interval over the sequences.
-    pub best_f1_ci95: Option<[f64; 2]>,
-    /// Precision and recall at t = 0.5.
-    pub precision_recall_at_half: [Option<f64>; 2],
-    /// `best_f1 / ours-ours best_f1`.
-    pub ratio_to_ours: Option<f64>,
-    /// Paired 95 % interval of `F1(cell) - F1(ours-ours)` over the same scenes.
-    pub difference_to_ours_ci95: Option<[f64; 2]>,
-}
-
-/// A temporal network's margin over the CNN of the same experiment in one cell.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Margin {
-    /// The cell.
-    pub cell: String,
-    /// The temporal network.
-    pub network: String,
-    /// The CNN it is held against.
-    pub cnn: String,
-    /// `F1(network) - F1(cnn)`.
-    pub difference: Option<f64>,
-    /// Its paired 95 % interval.
-    pub ci95: Option<[f64; 2]>,
-    /// What the interval says.
-    pub verdict: Option<Verdict>,
-}
-
-/// One network's row.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct NetworkResult {
-    /// Its name.
-    pub network: String,
-    /// Its task (`detection`, `tracking`, `both`).
-    pub task: String,
-    /// Its best F1 at [`SLACK`] on its own test split, when its evaluation was given.
-    pub in_domain_best_f1: Option<f64>,
-    /// Its score in each cell, in [`CELLS`] order.
-    pub cells: Vec<CellScore>,
-}
-
-/// `results.json`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Results {
-    /// Format.
-    pub format: String,
-    /// Slack of every figure (pixels).
-    pub slack: f64,
-    /// The scenes: sequence ids.
-    pub sequences: Vec<String>,
-    /// What made each cell.
-    pub cells: Vec<CellInfo>,
-    /// Per network.
-    pub networks: Vec<NetworkResult>,
-    /// Temporal networks against their CNN, per cell.
-    pub margins: Vec<Margin>,
-    /// The foreign solver's pours: per simulation, where the liquid ended (fractions).
-    pub foreign_pours: Vec<ForeignPour>,
-    /// The picture grids, one per task (`grid-detection.png`, ...).
-    pub grids: Vec<String>,
-    /// Wall time of this invocation (s).
-    pub seconds: f64,
-}
-
-/// What made one cell.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct CellInfo {
-    /// Its name.
-    pub cell: String,
-    /// The solver.
-    pub solver: String,
-    /// The renderer.
-    pub renderer: String,
-}
-
-/// A foreign solver's pour compared with ours of the same scene.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ForeignPour {
-    /// Simulation id.
-    pub sim: String,
-    /// Particles.
-    pub particles: usize,
-    /// In the target at the last frame: ours, the foreign solver's.
-    pub in_target: [f64; 2],
-    /// Still in the source at the last frame: ours, the foreign solver's.
-    pub in_source: [f64; 2],
-    /// Particles ever more than a quarter spacing inside a wall (foreign).
-    pub leaked_particles: u64,
-    /// The foreign solver's wall time (s).
-    pub wall_time_s: f64,
-}
+pub use config::{Cell, CrossEngineConfig, Network, Progress, CELLS, NETWORK_FILE, SLACK};
+pub use report::report;
+use report::write_grids;
+use results::tabulate;
+pub use results::{CellInfo, CellScore, ForeignPour, Margin, NetworkResult, Results};
 
 /// Checks that `python` has both peers, before anything is written; the error says how to
 /// install them.
@@ -388,15 +170,15 @@ pub fn run(
     }
     let mut nets = Vec::new();
     for n in &cfg.networks {
-        let task = liquids_nets::training::read_config(&n.run)?.task;
-        let ckpt = liquids_nets::training::latest_checkpoint(&n.run)?.join("weights.safetensors");
+        let task = RunDir::new(&n.run).config()?.task;
+        let ckpt = RunDir::new(&n.run).latest_weights()?;
         nets.push((n, task, ckpt));
     }
     let d = read_dataset_json(&cfg.dataset)?;
     let chosen = choose(&d, cfg.sequences);
     if chosen.is_empty() {
         return Err(Error::File {
-            path: cfg.dataset.join("dataset.json"),
+            path: DatasetDir::new(&cfg.dataset).dataset_json(),
             what: "no E1 test sequence with liquid: the benchmark needs held-out scenes".into(),
         });
     }
@@ -417,12 +199,12 @@ pub fn run(
             .iter()
             .find(|s| &s.id == sim)
             .ok_or_else(|| Error::File {
-                path: cfg.dataset.join("dataset.json"),
+                path: DatasetDir::new(&cfg.dataset).dataset_json(),
                 what: format!("unknown simulation {sim}"),
             })?;
         let base = out.join("foreign").join(sim);
         let (request, solver) = (base.join("request"), base.join("solver"));
-        let imported = out.join("cells").join("sph-ours").join("sims").join(sim);
+        let imported = DatasetDir::new(out.join("cells").join("sph-ours")).sim(sim);
         if !imported.join("sim.json").is_file() {
             if !solver.join(foreign::SOLVER_FILE).is_file() {
                 progress(Progress::Stage(format!(
@@ -447,7 +229,7 @@ pub fn run(
         }
         let theirs =
             liquids_sim::sim_dir::read_meta(&imported).map_err(|e| sim_err(&imported, e))?;
-        let ours_dir = sim_dir(&cfg.dataset, sim);
+        let ours_dir = DatasetDir::new(&cfg.dataset).sim(sim);
         let ours_end =
             liquids_sim::volumes::read_or_measure(&ours_dir).map_err(|e| sim_err(&ours_dir, e))?;
         // Ours over the same frames as theirs: the fractions at their last frame.
@@ -476,14 +258,14 @@ pub fn run(
     for cell in CELLS {
         let root = out.join("cells").join(cell.name);
         for s in &chosen {
-            let seq = sequence_dir(&root, &s.id);
-            if seq.join("meta.json").is_file() {
+            let seq = DatasetDir::new(&root).sequence(&s.id);
+            if SequenceDir::new(&seq).meta().is_file() {
                 continue;
             }
             let sim = if cell.foreign_solver {
-                out.join("cells").join("sph-ours").join("sims").join(&s.sim)
+                DatasetDir::new(out.join("cells").join("sph-ours")).sim(&s.sim)
             } else {
-                sim_dir(&cfg.dataset, &s.sim)
+                DatasetDir::new(&cfg.dataset).sim(&s.sim)
             };
             let rcfg = s.render_config(&d.config);
             if !cell.foreign_renderer {
@@ -500,7 +282,7 @@ pub fn run(
             } else {
                 "ours-ours"
             };
-            let labelled = sequence_dir(&out.join("cells").join(ours_cell), &s.id);
+            let labelled = DatasetDir::new(out.join("cells").join(ours_cell)).sequence(&s.id);
             let work = out.join("foreign").join(format!("{}-{}", s.id, cell.name));
             let (scenes, rgb) = (work.join("scenes"), work.join("rgb"));
             if !rgb.join("mitsuba.json").is_file() {
@@ -535,13 +317,13 @@ pub fn run(
     for (n, task, ckpt) in &nets {
         let net = liquids_nets::checkpoint::load(ckpt, None, None, device)?;
         // An evaluation is kept only while the run still holds the weights it scored.
-        let weights = liquids_nets::training::InitRecord::of(&n.run)?;
+        let weights = InitRecord::of(&n.run)?;
         let mut cells = Vec::new();
         for cell in CELLS {
             let dir = out.join("eval").join(cell.name).join(&n.name);
             let scored = std::fs::read_to_string(dir.join(NETWORK_FILE))
                 .ok()
-                .and_then(|t| serde_json::from_str::<liquids_nets::training::InitRecord>(&t).ok());
+                .and_then(|t| serde_json::from_str::<InitRecord>(&t).ok());
             let seqs = match (read_sequences(&dir), read_selection(&dir)) {
                 (Some(s), Some(_))
                     if dir.join("summary.json").is_file() && scored.as_ref() == Some(&weights) =>
@@ -638,7 +420,7 @@ fn assemble(labelled: &Path, rgb: &Path, seq: &Path) -> Result<()> {
         let to = SequenceDir::new(t);
         let meta = liquids_render::sequence::RenderMeta::read(labelled)?;
         let [first, end] = meta.frames;
-        for sub in ["rgb", "labels", "depth"] {
+        for sub in SequenceDir::FRAME_FOLDERS {
             std::fs::create_dir_all(t.join(sub)).map_err(io(&t.join(sub)))?;
         }
         for k in first..end {
@@ -685,7 +467,7 @@ fn write_cell_dataset(
                 what: format!("unknown simulation {id}"),
             })?;
         if cell.foreign_solver {
-            let dir = out.join("cells").join("sph-ours").join("sims").join(id);
+            let dir = DatasetDir::new(out.join("cells").join("sph-ours")).sim(id);
             e.config = liquids_sim::sim_dir::read_meta(&dir)
                 .map_err(|x| sim_err(&dir, x))?
                 .config;
@@ -714,318 +496,15 @@ fn write_cell_dataset(
         cell.renderer(),
         d.config.name
     );
-    write_json(&root.join("dataset.json"), &cd)
-}
-
-fn best_f1(acc: &[(String, Accumulator)]) -> (Option<f64>, [Option<f64>; 2]) {
-    let mut total: Option<Accumulator> = None;
-    for (_, a) in acc {
-        match &mut total {
-            Some(t) => t.merge(a),
-            None => total = Some(a.clone()),
-        }
-    }
-    let Some(t) = total else {
-        return (None, [None, None]);
-    };
-    t.counts
-        .iter()
-        .find(|c| c.slack == SLACK)
-        .map(|c| {
-            let s = c.summary();
-            (s.best_f1, [s.precision_at_half, s.recall_at_half])
-        })
-        .unwrap_or((None, [None, None]))
-}
-
-fn slack_index(acc: &[(String, Accumulator)]) -> usize {
-    acc.first()
-        .and_then(|(_, a)| a.counts.iter().position(|c| c.slack == SLACK))
-        .unwrap_or(0)
-}
-
-fn groups(acc: &[(String, Accumulator)]) -> Vec<Accumulator> {
-    acc.iter().map(|(_, a)| a.clone()).collect()
-}
-
-fn tabulate(
-    cfg: &CrossEngineConfig,
-    chosen: &[SequenceEntry],
-    nets: &[(&Network, Task, PathBuf)],
-    per: &[Vec<Vec<(String, Accumulator)>>],
-    foreign_pours: Vec<ForeignPour>,
-    started: Instant,
-) -> Result<Results> {
-    let mut networks = Vec::new();
-    for ((n, task, _), cells) in nets.iter().zip(per) {
-        let (ours_f1, _) = best_f1(&cells[0]);
-        let k = slack_index(&cells[0]);
-        let mut scores = Vec::new();
-        for (cell, acc) in CELLS.iter().zip(cells) {
-            let (f1, pr) = best_f1(acc);
-            let ci = bootstrap(&groups(acc), cfg.resamples, cfg.seed)
-                .into_iter()
-                .find(|i| i.slack == SLACK)
-                .and_then(|i| i.best_f1);
-            let diff = (cell.name != CELLS[0].name)
-                .then(|| {
-                    bootstrap_difference(
-                        &groups(acc),
-                        &groups(&cells[0]),
-                        k,
-                        true,
-                        cfg.resamples,
-                        cfg.seed,
-                    )
-                })
-                .flatten();
-            scores.push(CellScore {
-                cell: cell.name.into(),
-                sequences: acc.len(),
-                best_f1: f1,
-                best_f1_ci95: ci,
-                precision_recall_at_half: pr,
-                ratio_to_ours: match (f1, ours_f1) {
-                    (Some(a), Some(b)) if b > 0.0 => Some(a / b),
-                    _ => None,
-                },
-                difference_to_ours_ci95: diff,
-            });
-        }
-        let in_domain_best_f1 = n.in_domain.as_ref().and_then(|p| {
-            let text = std::fs::read_to_string(p).ok()?;
-            let s: crate::score::Summary = serde_json::from_str(&text).ok()?;
-            s.slacks.iter().find(|x| x.slack == SLACK)?.best_f1
-        });
-        networks.push(NetworkResult {
-            network: n.name.clone(),
-            task: task.name().into(),
-            in_domain_best_f1,
-            cells: scores,
-        });
-    }
-    // Temporal networks against the CNN of their experiment (`eN-cnn`), cell by cell.
-    let mut margins = Vec::new();
-    for (i, (n, task, _)) in nets.iter().enumerate() {
-        let Some((exp, kind)) = n.name.split_once('-') else {
-            continue;
-        };
-        if kind == "cnn" {
-            continue;
-        }
-        let cnn = format!("{exp}-cnn");
-        let Some(j) = nets.iter().position(|(m, t, _)| m.name == cnn && t == task) else {
-            continue;
-        };
-        for (c, cell) in CELLS.iter().enumerate() {
-            let (a, b) = (&per[i][c], &per[j][c]);
-            let k = slack_index(a);
-            let ci = bootstrap_difference(&groups(a), &groups(b), k, true, cfg.resamples, cfg.seed);
-            let difference = match (best_f1(a).0, best_f1(b).0) {
-                (Some(x), Some(y)) => Some(x - y),
-                _ => None,
-            };
-            margins.push(Margin {
-                cell: cell.name.into(),
-                network: n.name.clone(),
-                cnn: cnn.clone(),
-                difference,
-                ci95: ci,
-                verdict: ci.map(|[lo, hi]| Verdict::of(lo, hi)),
-            });
-        }
-    }
-    Ok(Results {
-        format: "liquids-cross-engine/1".into(),
-        slack: SLACK,
-        sequences: chosen.iter().map(|s| s.id.clone()).collect(),
-        cells: CELLS
-            .iter()
-            .map(|c| CellInfo {
-                cell: c.name.into(),
-                solver: c.solver().into(),
-                renderer: c.renderer().into(),
-            })
-            .collect(),
-        networks,
-        margins,
-        foreign_pours,
-        grids: Vec::new(),
-        seconds: started.elapsed().as_secs_f64(),
-    })
-}
-
-/// The grids: for each task among the networks, `grid-<task>.png`: per cell, the first
-/// network of that task's first selected frames (its sequences' frames with the most
-/// liquid) with the heatmap of every network of the task, the cells stacked and titled.
-/// Returns the file names.
-fn write_grids(out: &Path, nets: &[(&Network, Task, PathBuf)]) -> Result<Vec<String>> {
-    let mut tasks: Vec<Task> = Vec::new();
-    for (_, t, _) in nets {
-        if !tasks.contains(t) {
-            tasks.push(*t);
-        }
-    }
-    let mut names = Vec::new();
-    for task in tasks {
-        let group: Vec<&Network> = nets.iter().filter(|n| n.1 == task).map(|n| n.0).collect();
-        let name = format!("grid-{}.png", task.name());
-        write_grid(out, task, &group, &out.join(&name))?;
-        names.push(name);
-    }
-    Ok(names)
-}
-
-fn write_grid(out: &Path, task: Task, nets: &[&Network], path: &Path) -> Result<()> {
-    let mut blocks = Vec::new();
-    for cell in CELLS {
-        let first = out.join("eval").join(cell.name).join(&nets[0].name);
-        let rows = read_selection(&first).ok_or_else(|| Error::File {
-            path: first.join("selected"),
-            what: "no selected frames".into(),
-        })?;
-        let rows: Vec<_> = rows.into_iter().filter(|r| r.liquid).take(2).collect();
-        let columns: Vec<(String, PathBuf)> = nets
-            .iter()
-            .map(|n| {
-                (
-                    n.name.clone(),
-                    out.join("eval")
-                        .join(cell.name)
-                        .join(&n.name)
-                        .join("selected"),
-                )
-            })
-            .collect();
-        let img = compose_grid(
-            &out.join("cells").join(cell.name),
-            task.truth(),
-            &rows,
-            &columns,
-        )?;
-        blocks.push((cell, img));
-    }
-    let head = 18u32;
-    let width = blocks.iter().map(|b| b.1.width()).max().unwrap_or(1);
-    let height: u32 = blocks.iter().map(|b| b.1.height() + head).sum();
-    let mut img = crate::raster::canvas(width, height, [255; 3]);
-    let mut y = 0u32;
-    for (cell, b) in &blocks {
-        let title = format!(
-            "{}: solver {}, renderer {}",
-            cell.name,
-            cell.solver(),
-            cell.renderer()
-        );
-        crate::raster::text(
-            &mut img,
-            6.0,
-            (y + 14) as f64,
-            &title,
-            crate::raster::Anchor::Start,
-            false,
-            [0; 3],
-        );
-        image::imageops::replace(&mut img, b, 0, (y + head) as i64);
-        y += b.height() + head;
-    }
-    write_png(&image::DynamicImage::ImageRgb8(img), path)
-}
-
-fn f3(v: Option<f64>) -> String {
-    v.map_or("-".into(), |x| format!("{x:.3}"))
-}
-
-fn ci(v: Option<[f64; 2]>) -> String {
-    v.map_or(String::new(), |[a, b]| format!(" ({a:.3} .. {b:.3})"))
-}
-
-/// `REPORT.md`.
-pub fn report(r: &Results) -> String {
-    let mut s = String::from("# Cross-engine benchmark\n\n");
-    s.push_str(&format!(
-        "Best F1 at slack {} px with 95 % intervals over the {} held-out sequences ({}); in \
-         brackets the ratio to the ours-ours cell. Labels are ours, of the geometry each frame \
-         shows.\n\n",
-        r.slack,
-        r.sequences.len(),
-        r.sequences.join(", ")
-    ));
-    s.push_str("| network | task | in-domain (its test split) |");
-    for c in &r.cells {
-        s.push_str(&format!(" {} |", c.cell));
-    }
-    s.push_str("\n|---|---|---|");
-    s.push_str(&"---|".repeat(r.cells.len()));
-    s.push('\n');
-    for n in &r.networks {
-        s.push_str(&format!(
-            "| {} | {} | {} |",
-            n.network,
-            n.task,
-            f3(n.in_domain_best_f1)
-        ));
-        for c in &n.cells {
-            let ratio = c
-                .ratio_to_ours
-                .filter(|_| c.cell != "ours-ours")
-                .map_or(String::new(), |x| format!(" [{x:.2}]"));
-            s.push_str(&format!(
-                " {}{}{} |",
-                f3(c.best_f1),
-                ci(c.best_f1_ci95),
-                ratio
-            ));
-        }
-        s.push('\n');
-    }
-    s.push_str("\nCells:\n\n");
-    for c in &r.cells {
-        s.push_str(&format!(
-            "- `{}`: solver {}, renderer {}\n",
-            c.cell, c.solver, c.renderer
-        ));
-    }
-    if !r.margins.is_empty() {
-        s.push_str(
-            "\nTemporal networks against their CNN (paired intervals of the difference):\n\n",
-        );
-        s.push_str("| cell | network | CNN | difference | 95 % interval | verdict |\n|---|---|---|---|---|---|\n");
-        for m in &r.margins {
-            s.push_str(&format!(
-                "| {} | {} | {} | {} |{} | {} |\n",
-                m.cell,
-                m.network,
-                m.cnn,
-                m.difference.map_or("-".into(), |x| format!("{x:+.3}")),
-                ci(m.ci95),
-                m.verdict.map_or("-", |v| v.words())
-            ));
-        }
-    }
-    s.push_str("\nThe foreign solver's pours (fraction of the liquid at the last frame, ours / SPlisHSPlasH's):\n\n| simulation | particles | in target | in source | leaked particles | SPlisHSPlasH s |\n|---|---|---|---|---|---|\n");
-    for p in &r.foreign_pours {
-        s.push_str(&format!(
-            "| {} | {} | {:.2} / {:.2} | {:.2} / {:.2} | {} | {:.0} |\n",
-            p.sim,
-            p.particles,
-            p.in_target[0],
-            p.in_target[1],
-            p.in_source[0],
-            p.in_source[1],
-            p.leaked_particles,
-            p.wall_time_s
-        ));
-    }
-    for g in &r.grids {
-        s.push_str(&format!("\n![{g}]({g})\n"));
-    }
-    s
+    write_json(&DatasetDir::new(root).dataset_json(), &cd)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::compare::Verdict;
+    use liquids_nets::training::Task;
+    use std::path::PathBuf;
 
     fn entry(id: &str, sim: &str, liquid: bool, e1: Option<Part>) -> SequenceEntry {
         let mut d = liquids_data::DatasetConfig::preset("quick").unwrap();

@@ -1,8 +1,6 @@
-//! A pouring scene simulated end to end, written to one simulation directory (its format:
-//! [`crate::sim_dir`]).
-//!
-//! The directory is assembled under a temporary name beside it and renamed when complete, so a
-//! directory with the final name is always a finished simulation.
+//! What both pours set up and report the same way, the scripted one ([`crate::scripted`]) and
+//! the controlled one ([`crate::controlled`]): the scene's colliders, the seeded liquid and its
+//! settling, the output directory's check, and the quality figures and geometry of `sim.json`.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -14,14 +12,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::collider::Collider;
-pub use crate::config::{Fractions, Leaks, Preset, SimConfig, SimReport, Volumes};
-use crate::files::{Existing, Staged};
-use crate::frames::{write_ply, Frame, FramesWriter};
+use crate::config::{Fractions, Leaks, SimReport, Volumes};
 use crate::pbf::{Fluid, SolverStats};
-pub use crate::sim_dir::{
-    is_done, read_meta, read_poses, Files, Geometry, PosesFile, SimMeta, SimTiming,
-};
-use crate::sim_dir::{is_empty_dir, write_outputs};
+use crate::sim_dir::{is_empty_dir, Geometry};
 use crate::{io_err, Error, Result};
 
 /// The colliders of a pouring scene: the moving source, the target, the table.
@@ -105,38 +98,9 @@ fn fractions(
     }
 }
 
-/// What [`simulate`] reports as it goes.
-#[derive(Clone, Copy, Debug)]
-pub enum Progress {
-    /// The liquid is settling before the pour.
-    Settling,
-    /// `done` of `total` frames written.
-    Frame {
-        /// Frames written.
-        done: usize,
-        /// Frames in all.
-        total: usize,
-    },
-}
-
-/// Runs the simulation of `cfg` into the directory `out` (created; must not exist or be empty), calling
-/// `progress` as it goes. Returns the quality figures, also written to `out/sim.json`.
-pub fn simulate(
-    cfg: &SimConfig,
-    out: &Path,
-    progress: &mut dyn FnMut(Progress),
-) -> Result<SimReport> {
-    cfg.validate()?;
-    clear_empty_output(out)?;
-    let started = Instant::now();
-    let staged = Staged::begin(out)?;
-    let report = run(cfg, staged.path(), progress, started);
-    staged.finish(report, Existing::ReplaceEmpty)
-}
-
 /// Refuses an output directory that holds anything, and removes an empty one (so that the
 /// staged directory can be renamed into place).
-pub(crate) fn clear_empty_output(out: &Path) -> Result<()> {
+pub fn clear_empty_output(out: &Path) -> Result<()> {
     if out.exists() {
         if !is_empty_dir(out) {
             return Err(Error::OutputExists(out.to_path_buf()));
@@ -146,88 +110,9 @@ pub(crate) fn clear_empty_output(out: &Path) -> Result<()> {
     Ok(())
 }
 
-fn run(
-    cfg: &SimConfig,
-    dir: &Path,
-    progress: &mut dyn FnMut(Progress),
-    started: Instant,
-) -> Result<SimReport> {
-    let scene = Arc::new(Scene::new(cfg.scene)?);
-    let colliders = scene_colliders(&scene);
-    let s = cfg.solver.spacing;
-    let x0 = seed_particles(&scene, s, cfg.jitter, cfg.seed);
-    let mut fluid = Fluid::new(x0, cfg.solver.clone())?;
-    let n = fluid.len();
-    let frames = cfg.frames();
-    let fps = cfg.fps;
-
-    progress(Progress::Settling);
-    settle(&mut fluid, &colliders, cfg.settle_seconds)?;
-
-    let ply_dir = dir.join("ply");
-    if cfg.export_ply {
-        std::fs::create_dir(&ply_dir).map_err(io_err(&ply_dir))?;
-    }
-    let particles_path = dir.join("particles.lqp");
-    let mut writer = FramesWriter::create(&particles_path, n, fps as f32, true)?;
-    let mut stats = SolverStats::default();
-    let mut volumes = Vec::with_capacity(frames);
-    for k in 0..frames {
-        writer.write_frame(&fluid.x, &fluid.v)?;
-        volumes.push(crate::volumes::measure(
-            &scene,
-            &scene.source_pose(k as f64 / fps),
-            &fluid.x,
-            s,
-            k,
-            fps,
-        ));
-        if cfg.export_ply {
-            let f = Frame {
-                positions: fluid.x.clone(),
-                velocities: fluid.v.clone(),
-            };
-            write_ply(&ply_dir.join(format!("{k:06}.ply")), &f)?;
-        }
-        progress(Progress::Frame {
-            done: k + 1,
-            total: frames,
-        });
-        if k + 1 < frames {
-            let (t0, t1) = (k as f64 / fps, (k + 1) as f64 / fps);
-            fluid
-                .advance(&colliders, t0, t1, Some(&mut stats))
-                .map_err(|e| Error::BlowUpInFrame {
-                    frame: k + 1,
-                    source: Box::new(e),
-                })?;
-        }
-    }
-    writer.finish()?;
-
-    let t_end = (frames - 1) as f64 / fps;
-    let report = report(
-        &scene,
-        &fluid,
-        &stats,
-        frames,
-        &scene.source_pose(t_end),
-        started,
-    );
-
-    let poses = PosesFile {
-        fps,
-        frames: scene.frame_poses(frames, fps),
-    };
-    let geometry = geometry(&scene);
-    crate::volumes::write(dir, &volumes)?;
-    write_outputs(dir, cfg, &poses, geometry, &report)?;
-    Ok(report)
-}
-
 /// The quality figures of a finished pour of `frames` frames, the source at `source_pose` at
 /// the end.
-pub(crate) fn report(
+pub fn report(
     scene: &Scene,
     fluid: &Fluid,
     stats: &SolverStats,
@@ -268,7 +153,7 @@ pub(crate) fn report(
 }
 
 /// The scene's derived geometry, as `sim.json` records it.
-pub(crate) fn geometry(scene: &Scene) -> Geometry {
+pub fn geometry(scene: &Scene) -> Geometry {
     Geometry {
         pivot: scene.pivot,
         lip: scene.lip,
@@ -280,7 +165,7 @@ pub(crate) fn geometry(scene: &Scene) -> Geometry {
 
 /// Lets the liquid settle for `seconds` in the upright source (the time before 0), then
 /// stops it, so the pour starts from rest.
-pub(crate) fn settle(fluid: &mut Fluid, colliders: &[Collider], seconds: f64) -> Result<()> {
+pub fn settle(fluid: &mut Fluid, colliders: &[Collider], seconds: f64) -> Result<()> {
     if seconds > 0.0 {
         fluid
             .advance(colliders, -seconds, 0.0, None)
