@@ -26,10 +26,13 @@ pub use augment::Augment;
 pub use config::DatasetConfig;
 pub use dataset_dir::DatasetDir;
 pub use generate::{generate, Event, Phase, Shard, Summary};
+/// What a network learns and is scored against: detection (visible liquid from RGB, E1 and
+/// E2), tracking (all liquid from the segmented visible-object map, E3) or both (all liquid
+/// from RGB, E4). Defined with the label convention (`liquids_render::labels`); this is the
+/// path every later crate names it by.
+pub use liquids_render::labels::Target;
 pub use plan::{plan, DatasetJson, Experiment, Part, SequenceEntry};
-pub use reader::{
-    Dataset, DatasetKind, FrameDataset, Input, Loader, RunDataset, Sample, Seq, Target,
-};
+pub use reader::{Dataset, DatasetKind, FrameDataset, Input, Loader, RunDataset, Sample, Seq};
 pub use real::{RealDatasetJson, Recording};
 
 /// The version of this code, written into every `dataset.json`.

@@ -24,7 +24,7 @@ use crate::{Error, Result};
 
 /// What the network is asked to find: the one [`liquids_render::labels::Target`] of every
 /// crate (a reader's target is its truth: `Both` reads as all liquid, like `Tracking`).
-pub use liquids_render::labels::Target;
+use liquids_render::labels::Target;
 
 /// What the network sees.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

@@ -3,8 +3,9 @@
 
 use std::path::Path;
 
-use liquids_data::reader::{Dataset, FrameDataset, Input, RunDataset, Target};
+use liquids_data::reader::{Dataset, FrameDataset, Input, RunDataset};
 use liquids_data::verify::{remove_broken, stats, verify};
+use liquids_data::Target;
 use liquids_data::{generate, DatasetConfig, Experiment, Part, Phase, Shard};
 
 /// The shared tiny dataset (`liquids_fixtures::dataset`).

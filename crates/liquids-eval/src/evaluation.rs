@@ -14,7 +14,8 @@ use std::path::Path;
 
 use burn::tensor::Device;
 use liquids_data::Experiment;
-use liquids_nets::training::{task_io, Task};
+use liquids_data::Target;
+use liquids_nets::training::task_io;
 use liquids_nets::Net;
 
 use crate::metric::Accumulator;
@@ -78,7 +79,7 @@ pub fn evaluate_into(
     net: &Net,
     dataset: &Path,
     split: Experiment,
-    task: Task,
+    task: Target,
     slacks: &[f64],
     out: &Path,
     options: QualitativeOptions,
@@ -118,7 +119,7 @@ pub fn evaluate_into(
 pub struct HeldOutSubset {
     dataset: std::path::PathBuf,
     split: Experiment,
-    task: Task,
+    task: Target,
     limit: Limit,
     weights: liquids_nets::loss::LossWeights,
 }
@@ -135,7 +136,7 @@ impl HeldOutSubset {
     pub fn new(
         dataset: &Path,
         split: Experiment,
-        task: Task,
+        task: Target,
         sequences: usize,
         frames: usize,
         weights: liquids_nets::loss::LossWeights,

@@ -5,7 +5,8 @@
 use std::path::Path;
 
 use burn::tensor::{Device, Tensor, TensorData};
-use liquids_data::reader::{load_frame, Dataset, Input, Target};
+use liquids_data::reader::{load_frame, Dataset, Input};
+use liquids_data::Target;
 use liquids_data::{Experiment, Part};
 use liquids_nets::inference::Streamer;
 use liquids_nets::Net;

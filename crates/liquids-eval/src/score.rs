@@ -13,7 +13,7 @@ use crate::{write_atomic, Error, Result};
 
 /// Which liquid the truth is: [`Target::truth`] of the target (A = 255 for detection, B = 255
 /// for tracking and both).
-pub use liquids_data::Target;
+use liquids_data::Target;
 
 /// The truth mask of a label PNG (our RGBA convention, [`liquids_render::labels`]), checking
 /// its values.

@@ -1,6 +1,7 @@
 //! Scoring files: PNG and .npy predictions, reports, and bad input.
 
-use liquids_eval::score::{pair_files, score_pairs, write_report, Target};
+use liquids_data::Target;
+use liquids_eval::score::{pair_files, score_pairs, write_report};
 
 fn label(path: &std::path::Path, w: u32, h: u32, liquid: &[(u32, u32)], visible: bool) {
     let mut img = image::RgbaImage::new(w, h);

@@ -74,7 +74,7 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         assert_eq!(c.augment, preset.augment, "{name}");
         // The detection networks at the preset's loss weights, the others at the paper's.
         let loss = match c.task {
-            liquids_nets::training::Task::Detection => preset.detection_loss.unwrap(),
+            liquids_data::Target::Detection => preset.detection_loss.unwrap(),
             _ => liquids_nets::loss::LossWeights::default(),
         };
         assert_eq!(c.loss, loss, "{name}");

@@ -3,12 +3,13 @@
 use std::path::Path;
 
 use burn::tensor::{Device, Tensor, TensorData};
-use liquids_data::reader::{Dataset, FrameDataset, Input, Target};
+use liquids_data::reader::{Dataset, FrameDataset, Input};
+use liquids_data::Target;
 use liquids_data::{generate, Experiment, Part, Phase, Shard};
 use liquids_nets::checkpoint;
 use liquids_nets::model::{ModelKind, Net};
 use liquids_nets::run_dir::{InitRecord, Metric, RunDir};
-use liquids_nets::training::{train, Task, TrainConfig};
+use liquids_nets::training::{train, TrainConfig};
 
 /// The shared tiny dataset, made for learning: one 1.2-s pour at 7 mm, two sequences of 10
 /// frames at 40x32 with liquid, all for training.
@@ -28,7 +29,7 @@ fn tiny_dataset(root: &Path) {
 }
 
 fn config(kind: ModelKind, root: &Path, iterations: usize) -> TrainConfig {
-    let mut c = TrainConfig::paper(kind, Task::Both, root.to_path_buf(), Experiment::E1);
+    let mut c = TrainConfig::paper(kind, Target::Both, root.to_path_buf(), Experiment::E1);
     c.iterations = iterations;
     c.batch = match kind {
         ModelKind::Cnn => 4,

@@ -4,8 +4,9 @@
 use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
-use liquids_data::reader::{Input, Target};
+use liquids_data::reader::Input;
 use liquids_data::Experiment;
+use liquids_data::Target;
 use liquids_nets::run_dir::{resolve, run_of};
 use liquids_nets::{ModelKind, Net};
 use serde::{Deserialize, Serialize};

@@ -3,6 +3,7 @@
 //! and a volume model fitted on a tiny dataset) renders, streams, estimates and films a
 //! trial; networks that cannot pour are refused.
 
+use liquids_data::Target;
 use liquids_pour::trial::{self, Mode, TrialConfig};
 use liquids_scene::{ContainerKind, SceneConfig, Trajectory};
 use liquids_sim::Preset;
@@ -89,7 +90,7 @@ fn a_fuller_source_spills_at_a_smaller_tilt() {
 /// sequences seen from `s-level-mid`, half held out: `(dataset, run)` under `dir`.
 fn tiny_tracking_run(dir: &std::path::Path) -> (std::path::PathBuf, std::path::PathBuf) {
     use liquids_data::{generate, Experiment, Phase, Shard};
-    use liquids_nets::training::{train, Task, TrainConfig};
+    use liquids_nets::training::{train, TrainConfig};
     use liquids_nets::ModelKind;
     let root = dir.join("data");
     let mut c = liquids_fixtures::dataset();
@@ -104,7 +105,7 @@ fn tiny_tracking_run(dir: &std::path::Path) -> (std::path::PathBuf, std::path::P
     generate(&c, &root, Shard::ALL, Phase::All, &mut |_| {}).unwrap();
     let mut t = TrainConfig::paper(
         ModelKind::Lstm,
-        Task::Tracking,
+        Target::Tracking,
         root.clone(),
         Experiment::E3,
     );
@@ -280,12 +281,12 @@ fn a_perception_trial_renders_streams_estimates_and_films_the_pour() {
 
 #[test]
 fn networks_that_cannot_pour_are_refused_by_what_they_lack() {
-    use liquids_nets::training::{Task, TrainConfig};
+    use liquids_nets::training::TrainConfig;
     use liquids_nets::ModelKind;
     let dir = tempfile::tempdir().unwrap();
     for (kind, task, says) in [
-        (ModelKind::Lstm, Task::Detection, "detection network"),
-        (ModelKind::MfCnn, Task::Both, "window model"),
+        (ModelKind::Lstm, Target::Detection, "detection network"),
+        (ModelKind::MfCnn, Target::Both, "window model"),
     ] {
         let run = dir.path().join(format!("{kind}-{task}"));
         std::fs::create_dir_all(&run).unwrap();

@@ -887,7 +887,7 @@ fn pour_refuses_what_it_cannot_do_and_says_why() {
     std::fs::create_dir_all(&run).unwrap();
     let c = liquids_nets::training::TrainConfig::paper(
         liquids_nets::ModelKind::Lstm,
-        liquids_nets::training::Task::Detection,
+        liquids_data::Target::Detection,
         dir.path().into(),
         liquids_data::Experiment::E1,
     );

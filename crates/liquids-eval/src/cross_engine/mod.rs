@@ -503,7 +503,7 @@ fn write_cell_dataset(
 mod tests {
     use super::*;
     use crate::compare::Verdict;
-    use liquids_nets::training::Task;
+    use liquids_data::Target;
     use std::path::PathBuf;
 
     fn entry(id: &str, sim: &str, liquid: bool, e1: Option<Part>) -> SequenceEntry {
@@ -581,8 +581,8 @@ mod tests {
             ..cnn.clone()
         };
         let nets = [
-            (&cnn, Task::Detection, PathBuf::new()),
-            (&lstm, Task::Detection, PathBuf::new()),
+            (&cnn, Target::Detection, PathBuf::new()),
+            (&lstm, Target::Detection, PathBuf::new()),
         ];
         let cells = |hits: [usize; 4]| -> Vec<Vec<(String, Accumulator)>> {
             hits.iter()

@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use liquids_nets::training::Task;
+use liquids_data::Target;
 
 use super::config::{Network, CELLS};
 use super::results::Results;
@@ -13,8 +13,8 @@ use crate::{write_png, Error, Result};
 /// network of that task's first selected frames (its sequences' frames with the most
 /// liquid) with the heatmap of every network of the task, the cells stacked and titled.
 /// Returns the file names.
-pub(crate) fn write_grids(out: &Path, nets: &[(&Network, Task, PathBuf)]) -> Result<Vec<String>> {
-    let mut tasks: Vec<Task> = Vec::new();
+pub(crate) fn write_grids(out: &Path, nets: &[(&Network, Target, PathBuf)]) -> Result<Vec<String>> {
+    let mut tasks: Vec<Target> = Vec::new();
     for (_, t, _) in nets {
         if !tasks.contains(t) {
             tasks.push(*t);
@@ -30,7 +30,7 @@ pub(crate) fn write_grids(out: &Path, nets: &[(&Network, Task, PathBuf)]) -> Res
     Ok(names)
 }
 
-fn write_grid(out: &Path, task: Task, nets: &[&Network], path: &Path) -> Result<()> {
+fn write_grid(out: &Path, task: Target, nets: &[&Network], path: &Path) -> Result<()> {
     let mut blocks = Vec::new();
     for cell in CELLS {
         let first = out.join("eval").join(cell.name).join(&nets[0].name);

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use liquids_data::SequenceEntry;
-use liquids_nets::training::Task;
+use liquids_data::Target;
 use serde::{Deserialize, Serialize};
 
 use super::config::{CrossEngineConfig, Network, CELLS, SLACK};
@@ -148,7 +148,7 @@ fn groups(acc: &[(String, Accumulator)]) -> Vec<Accumulator> {
 pub(crate) fn tabulate(
     cfg: &CrossEngineConfig,
     chosen: &[SequenceEntry],
-    nets: &[(&Network, Task, PathBuf)],
+    nets: &[(&Network, Target, PathBuf)],
     per: &[Vec<Vec<(String, Accumulator)>>],
     foreign_pours: Vec<ForeignPour>,
     started: Instant,

@@ -319,8 +319,8 @@ pub fn config_differences(old: &TrainConfig, new: &TrainConfig) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use liquids_data::Target;
     use liquids_nets::loss::LossWeights;
-    use liquids_nets::training::Task;
     use liquids_nets::ModelKind;
 
     #[test]
@@ -331,7 +331,7 @@ mod tests {
             p.train_config(
                 Experiment::E1,
                 ModelKind::Lstm,
-                Task::Detection,
+                Target::Detection,
                 &o.join("dataset"),
                 o,
             )
@@ -369,34 +369,46 @@ mod tests {
             (
                 Experiment::E1,
                 ModelKind::Cnn,
-                Task::Detection,
+                Target::Detection,
                 3000,
                 heavier,
             ),
             (
                 Experiment::E1,
                 ModelKind::MfCnn,
-                Task::Detection,
+                Target::Detection,
                 600,
                 heavier,
             ),
             (
                 Experiment::E1,
                 ModelKind::Lstm,
-                Task::Detection,
+                Target::Detection,
                 320,
                 heavier,
             ),
             (
                 Experiment::E2,
                 ModelKind::Lstm,
-                Task::Detection,
+                Target::Detection,
                 320,
                 heavier,
             ),
-            (Experiment::E3, ModelKind::Cnn, Task::Tracking, 1500, paper),
-            (Experiment::E3, ModelKind::Lstm, Task::Tracking, 300, paper),
-            (Experiment::E4, ModelKind::Lstm, Task::Both, 320, paper),
+            (
+                Experiment::E3,
+                ModelKind::Cnn,
+                Target::Tracking,
+                1500,
+                paper,
+            ),
+            (
+                Experiment::E3,
+                ModelKind::Lstm,
+                Target::Tracking,
+                300,
+                paper,
+            ),
+            (Experiment::E4, ModelKind::Lstm, Target::Both, 320, paper),
         ] {
             let c = p.train_config(e, kind, task, d, o);
             assert_eq!((c.iterations, c.loss), (iterations, loss), "{e} {kind:?}");
@@ -411,26 +423,26 @@ mod tests {
         let (d, o) = (Path::new("D"), Path::new("O"));
         let cfg = |e, task| p.train_config(e, ModelKind::Lstm, task, d, o);
         for e in [Experiment::E1, Experiment::E2] {
-            let c = cfg(e, Task::Detection);
+            let c = cfg(e, Target::Detection);
             assert_eq!((c.unroll, c.bptt, c.iterations), (frames, 12, 320), "{e}");
             // The frames of 2,400 items of 12.
             assert_eq!(c.iterations * c.unroll, 2400 * 12);
         }
-        let c = cfg(Experiment::E3, Task::Tracking);
+        let c = cfg(Experiment::E3, Target::Tracking);
         assert_eq!((c.unroll, c.bptt, c.iterations), (12, 12, 300));
         // E4 as the detection LSTM-CNNs: whole sequences, 320 of them.
-        let c = cfg(Experiment::E4, Task::Both);
+        let c = cfg(Experiment::E4, Target::Both);
         assert_eq!((c.unroll, c.bptt, c.iterations), (frames, 12, 320));
         assert_eq!(p.iterations_of(Experiment::E4, ModelKind::Lstm), 320);
         // The paper's E4 is a tracking network: the tracking unroll.
         let paper = ExperimentPreset::named("paper").unwrap();
-        let c = paper.train_config(Experiment::E4, ModelKind::Lstm, Task::Both, d, o);
+        let c = paper.train_config(Experiment::E4, ModelKind::Lstm, Target::Both, d, o);
         assert_eq!(
             (c.unroll, c.iterations),
             (paper.tracking_unroll, paper.iterations)
         );
         // Without `bptt`, an unroll is one chunk of at most 32 frames.
-        let c = paper.train_config(Experiment::E3, ModelKind::Lstm, Task::Tracking, d, o);
+        let c = paper.train_config(Experiment::E3, ModelKind::Lstm, Target::Tracking, d, o);
         assert_eq!((c.unroll, c.bptt), (160, 32));
         assert_eq!(
             paper.iterations_of(Experiment::E1, ModelKind::Lstm),

@@ -3,9 +3,10 @@
 
 use std::path::{Path, PathBuf};
 
+use liquids_data::Target;
 use liquids_data::{Augment, DatasetConfig, Experiment};
 use liquids_nets::loss::LossWeights;
-use liquids_nets::training::{LrSchedule, LstmStart, Task, TrainConfig};
+use liquids_nets::training::{LrSchedule, LstmStart, TrainConfig};
 use liquids_nets::ModelKind;
 use serde::{Deserialize, Serialize};
 
@@ -228,20 +229,20 @@ impl ExperimentPreset {
     }
 
     /// The networks of an experiment: (model, task).
-    pub fn networks(e: Experiment) -> Vec<(ModelKind, Task)> {
+    pub fn networks(e: Experiment) -> Vec<(ModelKind, Target)> {
         match e {
             Experiment::E1 => vec![
-                (ModelKind::Cnn, Task::Detection),
-                (ModelKind::MfCnn, Task::Detection),
-                (ModelKind::Lstm, Task::Detection),
+                (ModelKind::Cnn, Target::Detection),
+                (ModelKind::MfCnn, Target::Detection),
+                (ModelKind::Lstm, Target::Detection),
             ],
-            Experiment::E2 => vec![(ModelKind::Lstm, Task::Detection)],
+            Experiment::E2 => vec![(ModelKind::Lstm, Target::Detection)],
             Experiment::E3 => vec![
-                (ModelKind::Cnn, Task::Tracking),
-                (ModelKind::MfCnn, Task::Tracking),
-                (ModelKind::Lstm, Task::Tracking),
+                (ModelKind::Cnn, Target::Tracking),
+                (ModelKind::MfCnn, Target::Tracking),
+                (ModelKind::Lstm, Target::Tracking),
             ],
-            Experiment::E4 => vec![(ModelKind::Lstm, Task::Both)],
+            Experiment::E4 => vec![(ModelKind::Lstm, Target::Both)],
         }
     }
 
@@ -249,13 +250,13 @@ impl ExperimentPreset {
         &self,
         e: Experiment,
         kind: ModelKind,
-        task: Task,
+        task: Target,
         dataset: &Path,
         out: &Path,
     ) -> TrainConfig {
         let mut c = TrainConfig::paper(kind, task, dataset.to_path_buf(), e);
         c.iterations = self.iterations_of(e, kind);
-        if let (Task::Detection, Some(w)) = (task, self.detection_loss) {
+        if let (Target::Detection, Some(w)) = (task, self.detection_loss) {
             c.loss = w;
         }
         c.lr = self.lr;

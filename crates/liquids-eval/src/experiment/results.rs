@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use liquids_data::Experiment;
-use liquids_nets::training::Task;
+use liquids_data::Target;
 use liquids_nets::ModelKind;
 use serde::{Deserialize, Serialize};
 
@@ -21,8 +21,8 @@ pub struct Row {
     pub experiment: Experiment,
     /// Network.
     pub model: ModelKind,
-    /// Task.
-    pub task: Task,
+    /// Target.
+    pub task: Target,
     /// The evaluation summary on the test split.
     pub summary: Summary,
     /// Test sequences.
@@ -56,7 +56,7 @@ pub struct ResultRow {
     /// `cnn`, `mfcnn` or `lstm`.
     pub model: ModelKind,
     /// `detection`, `tracking` or `both`.
-    pub task: Task,
+    pub task: Target,
     /// Best F1 over thresholds, per slack (`null`: undefined).
     pub best_f1: BTreeMap<String, Option<f64>>,
     /// Average precision, per slack.

@@ -3,7 +3,8 @@
 
 use std::path::PathBuf;
 
-use liquids_data::reader::{Input, Target};
+use liquids_data::reader::Input;
+use liquids_data::Target;
 use liquids_data::{Augment, Experiment};
 use serde::{Deserialize, Serialize};
 
@@ -11,13 +12,8 @@ use crate::loss::LossWeights;
 use crate::model::{ModelKind, NetConfig};
 use crate::{Error, Result};
 
-/// What the network learns: detection (visible liquid from RGB, E1 and E2), tracking (all
-/// liquid from the segmented 130x100 visible-object map, E3) or both (all liquid from RGB,
-/// E4). The one target enum of every crate.
-pub use liquids_data::reader::Target as Task;
-
 /// The reader input and target of `task`: what the network sees, and the truth it learns.
-pub fn task_io(task: Task) -> (Input, Target) {
+pub fn task_io(task: Target) -> (Input, Target) {
     (Input::of(task), task.truth())
 }
 
@@ -28,7 +24,7 @@ pub struct TrainConfig {
     /// The network.
     pub net: NetConfig,
     /// The task.
-    pub task: Task,
+    pub task: Target,
     /// The dataset directory.
     pub dataset: PathBuf,
     /// Experiment whose training part is used.
@@ -153,8 +149,13 @@ impl TrainConfig {
     /// The paper's defaults for a model and task: batch 32 (CNN), 1 (MF-CNN, window 32),
     /// 5 (LSTM-CNN, unroll 32 for detection, 160 for tracking); tracking nets have 3 trunk
     /// layers and 4 input channels.
-    pub fn paper(kind: ModelKind, task: Task, dataset: PathBuf, split: Experiment) -> TrainConfig {
-        let tracking = task == Task::Tracking;
+    pub fn paper(
+        kind: ModelKind,
+        task: Target,
+        dataset: PathBuf,
+        split: Experiment,
+    ) -> TrainConfig {
+        let tracking = task == Target::Tracking;
         TrainConfig {
             net: NetConfig {
                 kind,
@@ -173,7 +174,7 @@ impl TrainConfig {
                 ModelKind::MfCnn => 1,
                 ModelKind::Lstm => 5,
             },
-            unroll: if task == Task::Detection { 32 } else { 160 },
+            unroll: if task == Target::Detection { 32 } else { 160 },
             bptt: 32,
             lr: 1e-4,
             lr_schedule: LrSchedule::Constant,
@@ -245,7 +246,7 @@ mod tests {
 
     /// The paper's detection config of `kind` for E1, on a dataset path that is never opened.
     fn detection_e1(kind: ModelKind) -> TrainConfig {
-        TrainConfig::paper(kind, Task::Detection, PathBuf::from("d"), Experiment::E1)
+        TrainConfig::paper(kind, Target::Detection, PathBuf::from("d"), Experiment::E1)
     }
 
     #[test]

@@ -23,7 +23,7 @@ pub mod config;
 mod init;
 pub(crate) mod step;
 
-pub use config::{task_io, LrSchedule, LstmStart, Task, TrainConfig};
+pub use config::{task_io, LrSchedule, LstmStart, TrainConfig};
 
 use crate::checkpoint;
 use crate::run_dir::{InitRecord, Metric, RunDir, TrainState};

@@ -5,7 +5,8 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use liquids_data::reader::{shuffled, Dataset, FrameDataset, Input, Loader, RunDataset, Target};
+use liquids_data::reader::{shuffled, Dataset, FrameDataset, Input, Loader, RunDataset};
+use liquids_data::Target;
 use liquids_nets::run_dir::RunDir;
 
 #[derive(Parser)]
@@ -364,7 +365,8 @@ pub fn run(a: Args, quiet: bool) -> Result<()> {
         Command::CrossEngine(c) => cross_engine(c, quiet),
         Command::Nets { device } => nets(&device),
         Command::Eval { labels, frames } => {
-            use liquids_eval::score::{read_truth, Target};
+            use liquids_data::Target;
+            use liquids_eval::score::read_truth;
             let mut files: Vec<PathBuf> = std::fs::read_dir(&labels)
                 .with_context(|| format!("reading {}", labels.display()))?
                 .filter_map(|e| e.ok().map(|e| e.path()))

@@ -5,8 +5,9 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use liquids_data::Experiment;
+use liquids_data::Target;
 use liquids_eval::evaluation::HeldOutSubset;
-use liquids_nets::training::{train_observed, LrSchedule, LstmStart, Task, TrainConfig};
+use liquids_nets::training::{train_observed, LrSchedule, LstmStart, TrainConfig};
 use liquids_nets::ModelKind;
 
 use crate::names::names;
@@ -19,8 +20,8 @@ pub struct Args {
     model: ModelKind,
     /// detection (visible liquid from RGB), tracking (all liquid from the segmented map) or
     /// both (all liquid from RGB).
-    #[arg(long, default_value = "detection", value_parser = names(&Task::ALL, Task::name))]
-    task: Task,
+    #[arg(long, default_value = "detection", value_parser = names(&Target::ALL, Target::name))]
+    task: Target,
     /// The dataset directory.
     #[arg(long)]
     dataset: Option<PathBuf>,
