@@ -1,27 +1,78 @@
-//! A tiny end-to-end experiment: dataset, training, evaluation, report; a rerun reuses every
-//! stage, a lost stage is redone, a lengthened one trained on and scored anew, and one whose
+//! A tiny end-to-end experiment (run once, [`first`]): dataset, training, evaluation, report;
+//! then, on a copy, a rerun reuses every stage, a lost stage is redone, a lengthened one trained on and scored anew, and one whose
 //! config or start changed trained anew with everything after it.
 
 use burn::tensor::Device;
 use liquids_data::Experiment;
-use liquids_eval::experiment::{run, ExperimentPreset, StageTimes};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+use std::time::Instant;
+
+use liquids_eval::experiment::{run, ExperimentPreset, Row, StageTimes};
 use liquids_nets::run_dir::RunDir;
 use liquids_nets::ModelKind;
 
+/// The tiny experiment (E3 and E4, which pulls in E1), run once for every test of this file;
+/// the tests that change it work on a copy.
+struct First {
+    _dir: tempfile::TempDir,
+    out: PathBuf,
+    preset: ExperimentPreset,
+    rows: Vec<Row>,
+    stages: Vec<String>,
+    report: String,
+    /// The run's wall time (s).
+    seconds: f64,
+}
+
+fn first() -> &'static First {
+    static FIRST: OnceLock<First> = OnceLock::new();
+    FIRST.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("exp");
+        let preset = liquids_fixtures::experiment();
+        let mut stages = Vec::new();
+        let t0 = Instant::now();
+        let rows = run(
+            &[Experiment::E3, Experiment::E4],
+            &preset,
+            &out,
+            &Device::flex(),
+            &mut |m| stages.push(m.to_string()),
+        )
+        .unwrap();
+        let seconds = t0.elapsed().as_secs_f64();
+        let report = std::fs::read_to_string(out.join("REPORT.md")).unwrap();
+        First {
+            _dir: dir,
+            out,
+            preset,
+            rows,
+            stages,
+            report,
+            seconds,
+        }
+    })
+}
+
+/// A copy of the directory `from` at `to`.
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), &target).unwrap();
+        }
+    }
+}
+
 #[test]
-fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("exp");
-    let preset = liquids_fixtures::experiment();
-    let mut stages = Vec::new();
-    let rows = run(
-        &[Experiment::E3, Experiment::E4],
-        &preset,
-        &out,
-        &Device::flex(),
-        &mut |m| stages.push(m.to_string()),
-    )
-    .unwrap();
+fn e4_pulls_in_e1_and_every_stage_is_trained() {
+    let f = first();
+    let (rows, stages) = (&f.rows, &f.stages);
     // E4 pulls in E1 (its LSTM-CNN starts from E1's).
     let names: Vec<String> = rows
         .iter()
@@ -32,6 +83,12 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         ["e1-cnn", "e1-mfcnn", "e1-lstm", "e3-cnn", "e3-mfcnn", "e3-lstm", "e4-lstm"]
     );
     assert!(stages.iter().any(|s| s == "training e4-lstm"));
+}
+
+#[test]
+fn the_init_chain_and_the_presets_rates_and_augmentation_reach_every_run() {
+    let f = first();
+    let (out, preset) = (&f.out, &f.preset);
     // The init chain: E1's MF-CNN and LSTM-CNN from E1's CNN, E4 from E1's LSTM-CNN, E3 at
     // random; the CNNs train for their own number of iterations.
     let init = |name: &str| {
@@ -79,6 +136,12 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         };
         assert_eq!(c.loss, loss, "{name}");
     }
+}
+
+#[test]
+fn lstms_started_from_a_cnn_start_fitted_to_it_and_the_report_links_every_evaluation() {
+    let f = first();
+    let (out, rows, report) = (&f.out, &f.rows, &f.report);
     // The LSTM-CNNs that start from a CNN start fitted to it (`tiny` sets `lstm_start:
     // distil`); E4, which starts from an LSTM-CNN, takes its weights as they are.
     for (name, fitted) in [("e1-lstm", true), ("e3-lstm", true), ("e4-lstm", false)] {
@@ -99,12 +162,11 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
             assert!(r.residual < r.residual_random, "{name}: {r:?}");
         }
     }
-    let report = std::fs::read_to_string(out.join("REPORT.md")).unwrap();
     assert!(
         report.contains("| e3 | lstm | tracking |") && report.contains("paper's findings"),
         "{report}"
     );
-    for r in &rows {
+    for r in rows {
         let eval = out
             .join("eval")
             .join(format!("{}-{}", r.experiment, r.model));
@@ -118,6 +180,12 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         assert!(eval.join("grid.png").exists());
         assert_eq!(r.summary.slacks.len(), 5);
     }
+}
+
+#[test]
+fn one_grid_per_experiment_shows_input_labels_and_each_network() {
+    let f = first();
+    let (out, report) = (&f.out, &f.report);
     // One grid per experiment: input, labels and a column per network.
     for (e, nets) in [("e1", 3), ("e3", 3), ("e4", 1)] {
         let g = image::open(out.join(format!("figures/{e}-grid.png"))).unwrap();
@@ -130,6 +198,12 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
             "{report}"
         );
     }
+}
+
+#[test]
+fn results_json_holds_the_summaries_numbers_and_an_interval_around_each_f1() {
+    let f = first();
+    let (out, preset, rows, report) = (&f.out, &f.preset, &f.rows, &f.report);
     // results.json: one row per network, the numbers of the summaries, an interval around
     // each defined F1; summary.json is the same object `liquids eval` writes.
     let results: serde_json::Value =
@@ -137,7 +211,7 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
     assert_eq!(results["preset"], "tiny");
     let jrows = results["rows"].as_array().unwrap();
     assert_eq!(jrows.len(), rows.len());
-    for (j, r) in jrows.iter().zip(&rows) {
+    for (j, r) in jrows.iter().zip(rows) {
         assert_eq!(j["experiment"], r.experiment.name());
         assert_eq!(j["model"], r.model.name());
         assert_eq!(j["test_sequences"], r.sequences);
@@ -179,9 +253,15 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         report.contains("95 % bootstrap interval of the difference"),
         "{report}"
     );
+}
+
+#[test]
+fn held_out_scores_while_training_are_drawn_as_learning_curves() {
+    let f = first();
+    let (out, preset, rows, report) = (&f.out, &f.preset, &f.rows, &f.report);
     // Scored while training at iteration 2 and at the end (3, or 4 for the CNNs), drawn as
     // learning curves.
-    for r in &rows {
+    for r in rows {
         let name = format!("{}-{}", r.experiment, r.model);
         let m = RunDir::new(out.join("runs").join(&name)).metrics().unwrap();
         let scored: Vec<usize> = m
@@ -215,15 +295,33 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
             "{report}"
         );
     }
+}
+
+#[test]
+fn tracking_f1_is_defined_on_the_tiny_test_frames() {
+    let f = first();
+    let rows = &f.rows;
     // Tracking has liquid in the test frames: its F1 is defined.
     assert!(rows
         .iter()
         .filter(|r| r.experiment == Experiment::E3)
         .all(|r| r.summary.slacks[2].best_f1.is_some()));
+}
+
+#[test]
+fn stages_json_records_each_stages_wall_time_within_the_run() {
+    let f = first();
+    let (out, rows) = (&f.out, &f.rows);
     // `stages.json` records each stage's wall time, the rows' own.
-    let times = StageTimes::read(&out).unwrap();
-    assert!(times.0["dataset"].seconds > 0.0);
-    for r in &rows {
+    let times = StageTimes::read(out).unwrap();
+    // Every stage took time, and together no more than the run did.
+    let total: f64 = times.0.values().map(|t| t.seconds).sum();
+    assert!(
+        times.0["dataset"].seconds > 0.0 && total <= f.seconds,
+        "stages {total} s, the run {} s",
+        f.seconds
+    );
+    for r in rows {
         let name = format!("{}-{}", r.experiment, r.model);
         // (Read back from JSON: equal to ~1 ulp.)
         let close = |stage: String, s: f64| (times.0[&stage].seconds - s).abs() < 1e-9;
@@ -232,6 +330,16 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
     }
     assert_eq!(times.0.len(), 1 + 2 * rows.len());
     assert!(times.0.values().all(|t| !t.resumed));
+}
+
+#[test]
+fn a_rerun_reuses_every_stage_and_redoes_only_what_was_lost_lengthened_or_changed() {
+    let f = first();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("exp");
+    copy_dir(&f.out, &out);
+    let (preset, rows) = (&f.preset, &f.rows);
+    let times = StageTimes::read(&out).unwrap();
     // A rerun does no work; removing one evaluation redoes only that stage.
     let mut again = Vec::new();
     let rows2 = run(
@@ -411,6 +519,10 @@ fn a_tiny_experiment_runs_end_to_end_and_resumes_by_stage() {
         !seventh.iter().any(|m| m.starts_with("training")),
         "{seventh:?}"
     );
+}
+
+#[test]
+fn an_unknown_preset_is_named() {
     // An unknown preset is named.
     assert!(ExperimentPreset::named("huge")
         .unwrap_err()
