@@ -37,6 +37,11 @@ pub struct Augment {
     /// values are drawn per pixel, channel and frame (0 off, at most [`MAX_NOISE`]): a camera's
     /// read and shot noise, a path tracer's. Applied after the blur, then clamped to `[0, 1]`.
     /// RGB inputs only.
+    ///
+    /// No preset uses `blur` or `noise`: on the cross-engine benchmark they did not pay (on top
+    /// of the mirror and the colour jitter, in-domain F1 fell and the foreign cells tied;
+    /// BENCHMARKS.md, "Cross-engine transfer", and `docs/results/cross-engine/ab-sensor/`).
+    /// They stay as the sensor factor of that benchmark's randomisation A/Bs.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub noise: f32,
 }

@@ -71,7 +71,7 @@ pub struct Comparison {
 pub fn compare(a: &Path, b: &Path, slack: f64, resamples: usize, seed: u64) -> Result<Comparison> {
     let read = |dir: &Path| {
         read_sequences(dir).ok_or_else(|| Error::File {
-            path: dir.join("sequences.json"),
+            path: dir.join(crate::evaluation::SEQUENCES),
             what: "missing or unreadable: evaluate with `liquids eval --run` or \
                    `--checkpoint`, which writes the per-sequence counts"
                 .into(),
@@ -87,7 +87,7 @@ pub fn compare(a: &Path, b: &Path, slack: f64, resamples: usize, seed: u64) -> R
             .iter()
             .position(|&l| l == slack)
             .ok_or_else(|| Error::File {
-                path: dir.join("sequences.json"),
+                path: dir.join(crate::evaluation::SEQUENCES),
                 what: format!("no sequence scored at slack {slack} (levels {levels:?})"),
             })
     };

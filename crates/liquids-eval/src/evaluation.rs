@@ -43,7 +43,7 @@ pub fn write_sequences(dir: &Path, per_sequence: &[(String, Accumulator)]) -> Re
             counts: a.clone(),
         })
         .collect();
-    let p = dir.join("sequences.json");
+    let p = dir.join(SEQUENCES);
     let text = serde_json::to_string(&rows).map_err(|e| Error::File {
         path: p.clone(),
         what: e.to_string(),
@@ -53,7 +53,7 @@ pub fn write_sequences(dir: &Path, per_sequence: &[(String, Accumulator)]) -> Re
 
 /// `dir/sequences.json`, if it is there and reads.
 pub fn read_sequences(dir: &Path) -> Option<Vec<(String, Accumulator)>> {
-    let text = std::fs::read_to_string(dir.join("sequences.json")).ok()?;
+    let text = std::fs::read_to_string(dir.join(SEQUENCES)).ok()?;
     let rows: Vec<SequenceCounts> = serde_json::from_str(&text).ok()?;
     Some(rows.into_iter().map(|r| (r.sequence, r.counts)).collect())
 }
@@ -123,6 +123,9 @@ pub struct HeldOutSubset {
     limit: Limit,
     weights: liquids_nets::loss::LossWeights,
 }
+
+/// An evaluation's per-sequence counts (what `liquids compare` and the bootstrap read).
+pub const SEQUENCES: &str = "sequences.json";
 
 /// Test sequences scored during training by default.
 pub const HELDOUT_SEQUENCES: usize = 2;

@@ -177,6 +177,17 @@ pub struct Summary {
     pub definition: String,
 }
 
+/// An evaluation directory's precision and recall at every slack and threshold.
+pub const PR_CSV: &str = "pr.csv";
+/// The curves, as SVG.
+pub const PR_SVG: &str = "pr.svg";
+/// The curves, as PNG.
+pub const PR_PNG: &str = "pr.png";
+/// The [`Summary`].
+pub const SUMMARY: &str = "summary.json";
+/// The bootstrap intervals of `liquids eval --bootstrap` ([`crate::metric::bootstrap`]).
+pub const BOOTSTRAP: &str = "bootstrap.json";
+
 /// Writes `pr.csv`, `pr.svg` and `pr.png` (the curves) and `summary.json` into `out`, each
 /// atomically; returns the summary.
 pub fn write_report(acc: &Accumulator, out: &Path) -> Result<Summary> {
@@ -202,7 +213,7 @@ pub fn write_report(acc: &Accumulator, out: &Path) -> Result<Summary> {
             );
         }
     }
-    write_atomic(&out.join("pr.csv"), csv.as_bytes())?;
+    write_atomic(&out.join(PR_CSV), csv.as_bytes())?;
     let summary = Summary {
         frames: acc.frames,
         slacks: acc.counts.iter().map(|c| c.summary()).collect(),
@@ -213,11 +224,16 @@ pub fn write_report(acc: &Accumulator, out: &Path) -> Result<Summary> {
             .into(),
     };
     let figure = crate::plot::pr_figure(acc, "precision-recall at slack");
-    write_atomic(&out.join("pr.svg"), figure.to_svg().as_bytes())?;
+    write_atomic(&out.join(PR_SVG), figure.to_svg().as_bytes())?;
     crate::write_png(
         &image::DynamicImage::ImageRgb8(figure.to_image()),
-        &out.join("pr.png"),
+        &out.join(PR_PNG),
     )?;
-    crate::write_json(&out.join("summary.json"), &summary)?;
+    crate::write_json(&out.join(SUMMARY), &summary)?;
     Ok(summary)
+}
+
+/// Writes the bootstrap intervals `intervals` as `dir/bootstrap.json`, atomically.
+pub fn write_bootstrap(dir: &Path, intervals: &[crate::metric::Interval]) -> Result<()> {
+    crate::write_json(&dir.join(BOOTSTRAP), intervals)
 }

@@ -393,7 +393,7 @@ fn a_rerun_reuses_every_stage_and_redoes_only_what_was_lost_lengthened_or_change
     // A stage lengthened trains on from its checkpoint and scores its new weights, not the
     // evaluation of the shorter run.
     let mut longer = preset.clone();
-    longer.tracking_iterations = Some(preset.iterations_of(Experiment::E3, ModelKind::Lstm) + 1);
+    longer.iterations.tracking = preset.iterations_of(Experiment::E3, ModelKind::Lstm) + 1;
     let mut want = vec!["dataset".to_string()];
     for (kind, _) in ExperimentPreset::networks(Experiment::E3) {
         if longer.iterations_of(Experiment::E3, kind) != preset.iterations_of(Experiment::E3, kind)

@@ -10,7 +10,7 @@ mod imports;
 use std::path::Path;
 
 use liquids_data::DatasetConfig;
-use liquids_eval::experiment::ExperimentPreset;
+use liquids_eval::experiment::{ExperimentPreset, Iterations};
 use liquids_scene::{ContainerKind, SceneConfig, Trajectory};
 use liquids_sim::{simulate, Preset, SimConfig};
 
@@ -82,10 +82,11 @@ pub fn experiment() -> ExperimentPreset {
     ExperimentPreset {
         name: "tiny".into(),
         dataset: d,
-        iterations: 3,
-        cnn_iterations: Some(4),
-        tracking_iterations: None,
-        tracking_cnn_iterations: None,
+        iterations: Iterations {
+            detection_cnn: 4,
+            tracking_cnn: 4,
+            ..Iterations::all(3)
+        },
         detection_loss: Some(liquids_nets::loss::LossWeights {
             positive: 1.0,
             negative: 0.3,
@@ -97,7 +98,6 @@ pub fn experiment() -> ExperimentPreset {
         detection_unroll: 3,
         tracking_unroll: 3,
         bptt: None,
-        detection_lstm_iterations: None,
         e4_detection_unroll: true,
         eval_every: Some(2),
         lstm_batch: 1,

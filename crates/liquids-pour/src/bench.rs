@@ -129,10 +129,15 @@ pub fn summarize(preset: Preset, results: &[PourResult]) -> Summary {
     }
 }
 
+/// A bench directory's [`Summary`].
+pub const SUMMARY_FILE: &str = "summary.json";
+/// A bench directory's errors against the requests, as PNG (and `.svg` beside it).
+pub const ERRORS_PNG: &str = "errors.png";
+
 /// Writes `dir/summary.json` atomically, and the errors against the requests as
 /// `dir/errors.png` and `dir/errors.svg`.
 pub fn write_summary(dir: &Path, summary: &Summary) -> Result<()> {
-    let path = dir.join("summary.json");
+    let path = dir.join(SUMMARY_FILE);
     let json = serde_json::to_vec_pretty(summary).map_err(|e| Error::Format {
         path: path.clone(),
         what: e.to_string(),
@@ -165,7 +170,7 @@ pub fn write_summary(dir: &Path, summary: &Summary) -> Result<()> {
     crate::write_atomic(&dir.join("errors.svg"), fig.to_svg().as_bytes())?;
     liquids_eval::write_png(
         &image::DynamicImage::ImageRgb8(fig.to_image()),
-        &dir.join("errors.png"),
+        &dir.join(ERRORS_PNG),
     )?;
     Ok(())
 }

@@ -498,119 +498,182 @@ fn shard_processes_and_a_killed_run_give_the_same_dataset() {
     }
 }
 
-#[test]
-fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
-    let d = tempfile::tempdir().unwrap();
-    let sim = d.path().join("sim");
+/// `liquids train` of a 2-iteration LSTM-CNN on `ds` into `out`; its last weights.
+fn train_real(ds: &Path, out: &Path, threads: Option<&str>) -> Vec<u8> {
     let o = liquids(
         &[
-            "simulate",
-            "--preset",
-            "quick",
-            "--spacing",
-            "0.008",
-            "--seconds",
-            "1",
-            "--fill",
-            "0.9",
-            "--trajectory",
-            "fast",
-            "--out",
-            sim.to_str().unwrap(),
-        ],
-        None,
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let rig = d.path().join("rig");
-    let o = liquids(
-        &[
-            "real",
-            "rig",
-            "--sim",
-            sim.to_str().unwrap(),
-            "--frames",
-            "20..26",
-            "--size",
-            "256x192",
-            "--thermal-size",
-            "200x150",
-            "--out",
-            rig.to_str().unwrap(),
-        ],
-        None,
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let out = String::from_utf8_lossy(&o.stdout);
-    assert!(out.contains("IoU with the exact visible liquid"), "{out}");
-    // Calibrate and import again by hand, this time as training data.
-    let seq = rig.join("render");
-    let cal = d.path().join("calib.json");
-    let o = liquids(
-        &[
-            "real",
-            "calibrate",
-            "--rgb",
-            seq.join("calibration/rgb.png").to_str().unwrap(),
-            "--thermal",
-            seq.join("calibration/thermal.png").to_str().unwrap(),
-            "--out",
-            cal.to_str().unwrap(),
-        ],
-        None,
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(String::from_utf8_lossy(&o.stdout).contains("RMS reprojection error"));
-    let ds = d.path().join("real");
-    let o = liquids(
-        &[
-            "real",
-            "import",
-            "--rgb",
-            seq.join("rgb").to_str().unwrap(),
-            "--thermal",
-            seq.join("thermal").to_str().unwrap(),
-            "--calibration",
-            cal.to_str().unwrap(),
-            "--id",
-            "pour1",
-            "--part",
             "train",
-            "--out",
+            "--model",
+            "lstm",
+            "--task",
+            "detection",
+            "--dataset",
             ds.to_str().unwrap(),
+            "--split",
+            "e1",
+            "--iterations",
+            "2",
+            "--unroll",
+            "3",
+            "--batch",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
         ],
-        None,
+        threads,
     );
     assert!(o.status.success(), "{}", stderr(&o));
-    let o = liquids(&["dataset", "verify", ds.to_str().unwrap()], None);
-    assert!(o.status.success(), "{}", stderr(&o));
-    // Fine-tune an LSTM-CNN on it, then predict the side-by-side video of the sequence.
-    let train = |out: &Path, threads: Option<&str>| {
+    std::fs::read(out.join("checkpoints/00000002/weights.safetensors")).unwrap()
+}
+
+/// A coarse pour through `real rig` (render with a thermal camera, calibrate, import), then
+/// calibrated and imported again by hand as a training dataset, and an LSTM-CNN fine-tuned on
+/// it: made once for the tests of real video.
+struct RealRig {
+    /// Holds the files while the tests run.
+    _d: tempfile::TempDir,
+    /// The rig's rendered sequence (`rgb/`, `thermal/`, `calibration/`).
+    seq: std::path::PathBuf,
+    /// The hand calibration.
+    cal: std::path::PathBuf,
+    /// The imported dataset (one training recording, `pour1`).
+    ds: std::path::PathBuf,
+    /// The rig command's standard output.
+    rig_stdout: String,
+    /// The hand calibration's standard output.
+    calibrate_stdout: String,
+    /// The fine-tuned run and its last weights.
+    run: std::path::PathBuf,
+    weights: Vec<u8>,
+}
+
+fn real_rig() -> &'static RealRig {
+    static RIG: std::sync::OnceLock<RealRig> = std::sync::OnceLock::new();
+    RIG.get_or_init(|| {
+        let d = tempfile::tempdir().unwrap();
+        let sim = d.path().join("sim");
         let o = liquids(
             &[
-                "train",
-                "--model",
-                "lstm",
-                "--task",
-                "detection",
-                "--dataset",
-                ds.to_str().unwrap(),
-                "--split",
-                "e1",
-                "--iterations",
-                "2",
-                "--unroll",
-                "3",
-                "--batch",
+                "simulate",
+                "--preset",
+                "quick",
+                "--spacing",
+                "0.008",
+                "--seconds",
                 "1",
+                "--fill",
+                "0.9",
+                "--trajectory",
+                "fast",
                 "--out",
-                out.to_str().unwrap(),
+                sim.to_str().unwrap(),
             ],
-            threads,
+            None,
         );
         assert!(o.status.success(), "{}", stderr(&o));
-        std::fs::read(out.join("checkpoints/00000002/weights.safetensors")).unwrap()
-    };
-    // Scoring while training needs held-out sequences: this dataset has only a training one.
+        let rig = d.path().join("rig");
+        let o = liquids(
+            &[
+                "real",
+                "rig",
+                "--sim",
+                sim.to_str().unwrap(),
+                "--frames",
+                "20..26",
+                "--size",
+                "256x192",
+                "--thermal-size",
+                "200x150",
+                "--out",
+                rig.to_str().unwrap(),
+            ],
+            None,
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        let out = String::from_utf8_lossy(&o.stdout);
+        // Calibrate and import again by hand, this time as training data.
+        let seq = rig.join("render");
+        let cal = d.path().join("calib.json");
+        let o = liquids(
+            &[
+                "real",
+                "calibrate",
+                "--rgb",
+                seq.join("calibration/rgb.png").to_str().unwrap(),
+                "--thermal",
+                seq.join("calibration/thermal.png").to_str().unwrap(),
+                "--out",
+                cal.to_str().unwrap(),
+            ],
+            None,
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        let calibrate_stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+        let ds = d.path().join("real");
+        let o = liquids(
+            &[
+                "real",
+                "import",
+                "--rgb",
+                seq.join("rgb").to_str().unwrap(),
+                "--thermal",
+                seq.join("thermal").to_str().unwrap(),
+                "--calibration",
+                cal.to_str().unwrap(),
+                "--id",
+                "pour1",
+                "--part",
+                "train",
+                "--out",
+                ds.to_str().unwrap(),
+            ],
+            None,
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        let o = liquids(&["dataset", "verify", ds.to_str().unwrap()], None);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let run = d.path().join("run");
+        let weights = train_real(&ds, &run, None);
+        RealRig {
+            seq,
+            cal,
+            ds,
+            rig_stdout: out.into_owned(),
+            calibrate_stdout,
+            run,
+            weights,
+            _d: d,
+        }
+    })
+}
+
+#[test]
+fn real_rig_scores_its_import_against_the_exact_labels() {
+    let r = real_rig();
+    assert!(
+        r.rig_stdout.contains("IoU with the exact visible liquid"),
+        "{}",
+        r.rig_stdout
+    );
+}
+
+#[test]
+fn a_hand_calibrated_import_is_a_verified_dataset() {
+    let r = real_rig();
+    assert!(
+        r.calibrate_stdout.contains("RMS reprojection error"),
+        "{}",
+        r.calibrate_stdout
+    );
+    let o = liquids(&["dataset", "verify", r.ds.to_str().unwrap()], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn scoring_while_training_needs_held_out_sequences() {
+    let r = real_rig();
+    let (d, ds) = (tempfile::tempdir().unwrap(), &r.ds);
+    // This dataset has only a training sequence.
     let o = liquids(
         &[
             "train",
@@ -631,24 +694,38 @@ fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
         stderr(&o)
     );
     assert!(!d.path().join("scored").exists());
-    let run = d.path().join("run");
-    let weights = train(&run, None);
+}
+
+#[test]
+fn fine_tuning_on_real_video_gives_the_same_weights_at_any_thread_count() {
+    let r = real_rig();
+    let d = tempfile::tempdir().unwrap();
     // The CPU kernels give the same weights whatever the thread count.
     for threads in ["1", "3"] {
-        let again = train(&d.path().join(format!("run-{threads}")), Some(threads));
+        let again = train_real(
+            &r.ds,
+            &d.path().join(format!("run-{threads}")),
+            Some(threads),
+        );
         assert!(
-            again == weights,
+            again == r.weights,
             "{threads} threads changed the trained weights"
         );
     }
+}
+
+#[test]
+fn prediction_writes_a_side_by_side_video_of_a_real_recording() {
+    let r = real_rig();
+    let d = tempfile::tempdir().unwrap();
     let pred = d.path().join("pred");
     let o = liquids(
         &[
             "predict",
             "--checkpoint",
-            run.to_str().unwrap(),
+            r.run.to_str().unwrap(),
             "--input",
-            ds.join("sequences/pour1").to_str().unwrap(),
+            r.ds.join("sequences/pour1").to_str().unwrap(),
             "--video",
             "--out",
             pred.to_str().unwrap(),
@@ -677,6 +754,12 @@ fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
         let f = image::open(frames.join("000000.png")).unwrap();
         assert_eq!((f.width(), f.height()), (3 * 256, 192));
     }
+}
+
+#[test]
+fn an_import_whose_frames_do_not_fit_the_calibration_is_refused_naming_the_file() {
+    let r = real_rig();
+    let d = tempfile::tempdir().unwrap();
     // A mismatched calibration is refused naming the file.
     let small = d.path().join("small");
     std::fs::create_dir_all(&small).unwrap();
@@ -690,12 +773,12 @@ fn real_video_rig_import_fine_tune_and_side_by_side_prediction() {
             "--rgb",
             small.to_str().unwrap(),
             "--thermal",
-            seq.join("thermal").to_str().unwrap(),
+            r.seq.join("thermal").to_str().unwrap(),
             "--calibration",
-            cal.to_str().unwrap(),
+            r.cal.to_str().unwrap(),
             "--trim",
             "--out",
-            ds.to_str().unwrap(),
+            d.path().join("real").to_str().unwrap(),
         ],
         None,
     );

@@ -326,7 +326,8 @@ pub fn run(
                 .and_then(|t| serde_json::from_str::<InitRecord>(&t).ok());
             let seqs = match (read_sequences(&dir), read_selection(&dir)) {
                 (Some(s), Some(_))
-                    if dir.join("summary.json").is_file() && scored.as_ref() == Some(&weights) =>
+                    if dir.join(crate::score::SUMMARY).is_file()
+                        && scored.as_ref() == Some(&weights) =>
                 {
                     s
                 }

@@ -26,7 +26,7 @@ pub mod preset;
 mod report;
 pub mod results;
 
-pub use preset::ExperimentPreset;
+pub use preset::{ExperimentPreset, Iterations};
 pub use results::{ResultRow, Results, Row, StageTime, StageTimes, BOOTSTRAP_RESAMPLES};
 
 use crate::evaluation::{
@@ -150,7 +150,7 @@ pub fn run(
                 times.record(out, &format!("train {name}"), train_s, resume)?;
             }
             let eval_dir = out.join("eval").join(&name);
-            let summary_path = eval_dir.join("summary.json");
+            let summary_path = eval_dir.join(crate::score::SUMMARY);
             let t = Instant::now();
             // Reused only when the network was not (re)trained just now and the summary, the
             // per-sequence counts and the grid's selected frames are all there: a stage
@@ -439,14 +439,38 @@ mod tests {
         let c = paper.train_config(Experiment::E4, ModelKind::Lstm, Target::Both, d, o);
         assert_eq!(
             (c.unroll, c.iterations),
-            (paper.tracking_unroll, paper.iterations)
+            (paper.tracking_unroll, paper.iterations.e4_lstm)
         );
         // Without `bptt`, an unroll is one chunk of at most 32 frames.
         let c = paper.train_config(Experiment::E3, ModelKind::Lstm, Target::Tracking, d, o);
         assert_eq!((c.unroll, c.bptt), (160, 32));
         assert_eq!(
             paper.iterations_of(Experiment::E1, ModelKind::Lstm),
-            paper.iterations
+            paper.iterations.detection_lstm
         );
+        // Every stage reads its own field.
+        let mut q = ExperimentPreset::named("quick").unwrap();
+        q.iterations = Iterations {
+            detection_cnn: 1,
+            detection_mfcnn: 2,
+            detection_lstm: 3,
+            tracking_cnn: 4,
+            tracking: 5,
+            e4_lstm: 6,
+        };
+        let got: Vec<usize> = [
+            (Experiment::E1, ModelKind::Cnn),
+            (Experiment::E1, ModelKind::MfCnn),
+            (Experiment::E1, ModelKind::Lstm),
+            (Experiment::E2, ModelKind::Lstm),
+            (Experiment::E3, ModelKind::Cnn),
+            (Experiment::E3, ModelKind::MfCnn),
+            (Experiment::E3, ModelKind::Lstm),
+            (Experiment::E4, ModelKind::Lstm),
+        ]
+        .iter()
+        .map(|&(e, k)| q.iterations_of(e, k))
+        .collect();
+        assert_eq!(got, [1, 2, 3, 3, 4, 5, 5, 6]);
     }
 }

@@ -19,18 +19,8 @@ pub struct ExperimentPreset {
     pub name: String,
     /// The dataset.
     pub dataset: DatasetConfig,
-    /// Training iterations per network (every CNN's is `cnn_iterations` when given).
-    pub iterations: usize,
-    /// Training iterations of the CNNs (E1, E3), when they differ from `iterations`: the
-    /// CNN's weights start the init chain, so it pays to train it longest.
-    #[serde(default)]
-    pub cnn_iterations: Option<usize>,
-    /// Training iterations of E3's MF-CNN and LSTM-CNN, when they differ from `iterations`.
-    #[serde(default)]
-    pub tracking_iterations: Option<usize>,
-    /// Training iterations of E3's CNN, when they differ from `cnn_iterations`.
-    #[serde(default)]
-    pub tracking_cnn_iterations: Option<usize>,
+    /// Training iterations of each stage: the one place a preset sets them.
+    pub iterations: Iterations,
     /// Loss weights of the detection networks (E1's and E2's, which learn visible liquid
     /// from RGB), when they differ from the paper's 1.0 on liquid and 0.1 elsewhere; the
     /// tracking networks (E3) and E4 keep the paper's.
@@ -63,15 +53,10 @@ pub struct ExperimentPreset {
     /// on, fed back its own output, not for a few frames after the truth.
     #[serde(default)]
     pub bptt: Option<usize>,
-    /// Training iterations of the detection LSTM-CNNs (E1, E2), when they differ from
-    /// `iterations`: an iteration is one item of `detection_unroll` frames, so a longer unroll
-    /// needs fewer of them for the same frames.
-    #[serde(default)]
-    pub detection_lstm_iterations: Option<usize>,
-    /// E4's LSTM-CNN (all liquid from RGB) trains as the detection LSTM-CNNs do: items of
-    /// `detection_unroll` frames, `detection_lstm_iterations` of them (with whole-sequence unrolls:
-    /// trained as it is tested, from frame 0 fed back its own output). `false`: the tracking
-    /// unroll `tracking_unroll` and `iterations`, as the paper's E4 is a tracking network.
+    /// E4's LSTM-CNN (all liquid from RGB) trains on the detection LSTM-CNNs' items of
+    /// `detection_unroll` frames (with whole-sequence unrolls: trained as it is tested, from
+    /// frame 0 fed back its own output). `false`: the tracking unroll `tracking_unroll`, as
+    /// the paper's E4 is a tracking network. Its iterations are `iterations.e4_lstm` either way.
     #[serde(default)]
     pub e4_detection_unroll: bool,
     /// Score each network on a fixed held-out subset every this many iterations while it
@@ -108,6 +93,40 @@ pub struct ExperimentPreset {
     pub augment: Augment,
 }
 
+/// Training iterations of each stage of an experiment, one field per stage. An iteration is one
+/// batch: `cnn_batch` frames for a CNN, one window for an MF-CNN, `lstm_batch` items of the
+/// unroll for an LSTM-CNN (so a longer unroll needs fewer iterations for the same frames).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Iterations {
+    /// E1's CNN, whose weights start the detection chain (so it pays to train it longest).
+    pub detection_cnn: usize,
+    /// E1's MF-CNN.
+    pub detection_mfcnn: usize,
+    /// The detection LSTM-CNNs, E1's and E2's.
+    pub detection_lstm: usize,
+    /// E3's CNN.
+    pub tracking_cnn: usize,
+    /// E3's MF-CNN and LSTM-CNN.
+    pub tracking: usize,
+    /// E4's LSTM-CNN.
+    pub e4_lstm: usize,
+}
+
+impl Iterations {
+    /// `n` for every stage.
+    pub fn all(n: usize) -> Iterations {
+        Iterations {
+            detection_cnn: n,
+            detection_mfcnn: n,
+            detection_lstm: n,
+            tracking_cnn: n,
+            tracking: n,
+            e4_lstm: n,
+        }
+    }
+}
+
 impl ExperimentPreset {
     /// The names [`ExperimentPreset::named`] takes.
     pub const NAMES: [&'static str; 3] = ["quick", "standard", "paper"];
@@ -123,20 +142,16 @@ impl ExperimentPreset {
             "paper" => Ok(ExperimentPreset {
                 name: "paper".into(),
                 dataset: DatasetConfig::preset("paper").map_err(|_| bad())?,
-                iterations: 61_000,
+                iterations: Iterations::all(61_000),
                 cnn_batch: 32,
                 window: 32,
                 detection_unroll: 32,
                 tracking_unroll: 160,
                 bptt: None,
-                detection_lstm_iterations: None,
                 e4_detection_unroll: false,
                 eval_every: Some(1000),
                 lstm_batch: 5,
                 lr: 1e-4,
-                cnn_iterations: None,
-                tracking_iterations: None,
-                tracking_cnn_iterations: None,
                 detection_loss: None,
                 init_chain: true,
                 tracking_chain: false,
@@ -149,20 +164,20 @@ impl ExperimentPreset {
             "quick" => Ok(ExperimentPreset {
                 name: "quick".into(),
                 dataset: DatasetConfig::preset("quick").map_err(|_| bad())?,
-                iterations: 120,
+                iterations: Iterations {
+                    detection_cnn: 480,
+                    tracking_cnn: 480,
+                    ..Iterations::all(120)
+                },
                 cnn_batch: 4,
                 window: 4,
                 detection_unroll: 6,
                 tracking_unroll: 6,
                 bptt: None,
-                detection_lstm_iterations: None,
                 e4_detection_unroll: false,
                 eval_every: Some(30),
                 lstm_batch: 1,
                 lr: 1e-3,
-                cnn_iterations: Some(480),
-                tracking_iterations: None,
-                tracking_cnn_iterations: None,
                 detection_loss: None,
                 init_chain: true,
                 tracking_chain: false,
@@ -194,10 +209,14 @@ impl ExperimentPreset {
             "standard" => Ok(ExperimentPreset {
                 name: "standard".into(),
                 dataset: DatasetConfig::preset("standard").map_err(|_| bad())?,
-                iterations: 600,
-                cnn_iterations: Some(3000),
-                tracking_iterations: Some(300),
-                tracking_cnn_iterations: Some(1500),
+                iterations: Iterations {
+                    detection_cnn: 3000,
+                    detection_mfcnn: 600,
+                    detection_lstm: 320,
+                    tracking_cnn: 1500,
+                    tracking: 300,
+                    e4_lstm: 320,
+                },
                 detection_loss: Some(LossWeights {
                     positive: 1.0,
                     negative: 0.3,
@@ -209,7 +228,6 @@ impl ExperimentPreset {
                 detection_unroll: 90,
                 tracking_unroll: 12,
                 bptt: Some(12),
-                detection_lstm_iterations: Some(320),
                 e4_detection_unroll: true,
                 eval_every: Some(100),
                 lstm_batch: 1,
@@ -307,25 +325,22 @@ impl ExperimentPreset {
         c
     }
 
-    /// Training iterations of a network of `kind` in experiment `e`.
+    /// Training iterations of a network of `kind` in experiment `e` (its stage's field of
+    /// [`Iterations`]).
     pub fn iterations_of(&self, e: Experiment, kind: ModelKind) -> usize {
-        match (kind, self.cnn_iterations, self.tracking_iterations) {
-            (ModelKind::Cnn, _, _)
-                if e == Experiment::E3 && self.tracking_cnn_iterations.is_some() =>
-            {
-                self.tracking_cnn_iterations.unwrap_or(self.iterations)
-            }
-            (ModelKind::Cnn, Some(n), _) => n,
-            (_, _, Some(n)) if e == Experiment::E3 => n,
-            (ModelKind::Lstm, _, _) if self.unrolls_as_detection(e) => {
-                self.detection_lstm_iterations.unwrap_or(self.iterations)
-            }
-            _ => self.iterations,
+        let n = &self.iterations;
+        match (e, kind) {
+            (Experiment::E3, ModelKind::Cnn) => n.tracking_cnn,
+            (Experiment::E3, _) => n.tracking,
+            (Experiment::E4, _) => n.e4_lstm,
+            (_, ModelKind::Cnn) => n.detection_cnn,
+            (_, ModelKind::MfCnn) => n.detection_mfcnn,
+            (_, ModelKind::Lstm) => n.detection_lstm,
         }
     }
 
-    /// Whether the LSTM-CNN of experiment `e` trains on the detection unroll (`detection_unroll`,
-    /// `detection_lstm_iterations`): E1's and E2's, and E4's with `e4_detection_unroll`.
+    /// Whether the LSTM-CNN of experiment `e` trains on the detection unroll
+    /// (`detection_unroll`): E1's and E2's, and E4's with `e4_detection_unroll`.
     pub(crate) fn unrolls_as_detection(&self, e: Experiment) -> bool {
         matches!(e, Experiment::E1 | Experiment::E2)
             || (e == Experiment::E4 && self.e4_detection_unroll)

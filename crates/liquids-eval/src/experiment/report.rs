@@ -119,14 +119,15 @@ pub(crate) fn report(
             n if n != preset.iterations_of(Experiment::E1, ModelKind::Cnn) => format!(" ({n} for E3's)"),
             _ => String::new(),
         },
-        match preset.tracking_iterations {
-            Some(n) if n != preset.iterations => format!("{} ({n} in E3)", preset.iterations),
-            _ => preset.iterations.to_string(),
+        match preset.iterations {
+            n if n.tracking != n.detection_mfcnn => format!("{} ({} in E3)", n.detection_mfcnn, n.tracking),
+            n => n.detection_mfcnn.to_string(),
         },
-        match (preset.detection_lstm_iterations, preset.e4_detection_unroll) {
-            (Some(n), false) if n != preset.iterations => format!(" ({n} per detection LSTM-CNN, E1's and E2's)"),
-            (Some(n), true) if n != preset.iterations => format!(" ({n} per LSTM-CNN of E1, E2 and E4)"),
-            _ => String::new(),
+        match preset.iterations {
+            n if n.detection_lstm == n.detection_mfcnn && n.e4_lstm == n.detection_mfcnn => String::new(),
+            n if n.e4_lstm == n.detection_lstm => format!(" ({} per LSTM-CNN of E1, E2 and E4)", n.detection_lstm),
+            n if n.e4_lstm == n.detection_mfcnn => format!(" ({} per detection LSTM-CNN, E1's and E2's)", n.detection_lstm),
+            n => format!(" ({} per detection LSTM-CNN, E1's and E2's; {} for E4's)", n.detection_lstm, n.e4_lstm),
         },
         preset.cnn_batch,
         preset.window,

@@ -142,7 +142,7 @@ fn experiment_networks(dir: &std::path::Path) -> Result<Vec<liquids_eval::cross_
     Ok(names
         .into_iter()
         .map(|n| {
-            let summary = dir.join("eval").join(&n).join("summary.json");
+            let summary = dir.join("eval").join(&n).join(liquids_eval::score::SUMMARY);
             liquids_eval::cross_engine::Network {
                 run: runs.join(&n),
                 in_domain: summary.is_file().then_some(summary),

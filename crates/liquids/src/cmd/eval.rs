@@ -171,9 +171,12 @@ pub fn run(a: Args, _quiet: bool) -> Result<()> {
             let groups: Vec<liquids_eval::Accumulator> =
                 done.per_sequence.into_iter().map(|(_, x)| x).collect();
             let iv = liquids_eval::metric::bootstrap(&groups, n, 0);
-            let p = a.out.join("bootstrap.json");
-            liquids_eval::write_atomic(&p, serde_json::to_string_pretty(&iv)?.as_bytes())
-                .with_context(|| format!("writing {}", p.display()))?;
+            liquids_eval::score::write_bootstrap(&a.out, &iv).with_context(|| {
+                format!(
+                    "writing {}",
+                    a.out.join(liquids_eval::score::BOOTSTRAP).display()
+                )
+            })?;
             for i in &iv {
                 let f = |v: Option<[f64; 2]>| {
                     v.map_or("undefined".to_string(), |[l, h]| {

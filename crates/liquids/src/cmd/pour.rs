@@ -406,8 +406,8 @@ fn bench(b: Bench, quiet: bool) -> Result<()> {
     }
     println!(
         "{} and {}",
-        b.out.join("summary.json").display(),
-        b.out.join("errors.png").display()
+        b.out.join(liquids_pour::bench::SUMMARY_FILE).display(),
+        b.out.join(liquids_pour::bench::ERRORS_PNG).display()
     );
     Ok(())
 }
