@@ -70,7 +70,9 @@ pub struct ExperimentPreset {
     /// Learning rate of the networks that start from another's trained weights (with the
     /// init chains: E1's MF-CNN and LSTM-CNN, E2's LSTM-CNN, E3's MF-CNN and LSTM-CNN;
     /// always E4), when it differs from `lr`: fine-tuning everything at a CNN's rate undoes
-    /// what the trunk learnt.
+    /// what the trunk learnt. No preset sets it: freezing the trunk (`init_trunk_lr` 0) at
+    /// `lr` scored higher than fine-tuning everything at a lower rate (BENCHMARKS.md and
+    /// docs/history/, the standard preset's A/Bs).
     #[serde(default)]
     pub init_lr: Option<f64>,
     /// The trunk's learning rate, as a fraction of the network's own, for the networks that
@@ -85,7 +87,9 @@ pub struct ExperimentPreset {
     pub lr_schedule: LrSchedule,
     /// How the LSTM-CNNs that start from a CNN (with the init chains: E1's, E2's, E3's) get
     /// their LSTM and the layer after it: drawn at random (the paper's), or fitted to that
-    /// CNN's head so that they start as it does ([`liquids_nets::distil`]).
+    /// CNN's head so that they start as it does ([`liquids_nets::distil`]). Every preset draws
+    /// them at random: the fitted start scored the same on held-out data (BENCHMARKS.md, "What
+    /// moves held-out F1"); it stays for the A/B and for starts where it may pay.
     #[serde(default)]
     pub lstm_start: LstmStart,
     /// Augmentation of every network's training items (off: the paper's).

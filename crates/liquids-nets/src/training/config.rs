@@ -62,7 +62,8 @@ pub struct TrainConfig {
     /// this many times (1: once, the paper's). The networks' false alarms on pours without
     /// liquid (the liquid they expect under a tilted container) are learnt from these few
     /// sequences (a tenth of the part at the dataset's `negative_share` 0.1); repeating them
-    /// weights them as that many sequences without drawing new ones.
+    /// weights them as that many sequences without drawing new ones. No preset repeats them:
+    /// 3 times left the false alarms where they were (BENCHMARKS.md, "What moves held-out F1").
     #[serde(default = "one", skip_serializing_if = "is_one")]
     pub negative_repeat: usize,
     /// Loss weights.
