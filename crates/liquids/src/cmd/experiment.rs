@@ -12,7 +12,8 @@ pub struct Args {
     /// e1, e2, e3, e4 or all.
     #[arg(value_parser = clap::builder::PossibleValuesParser::new(["e1", "e2", "e3", "e4", "all"]))]
     which: String,
-    /// quick (minutes on 2 cores) or paper (the paper's dataset and schedule).
+    /// quick (minutes on 2 cores), standard (under three hours on 2 cores) or paper (the
+    /// paper's dataset and schedule, for a GPU cluster).
     #[arg(long, default_value = "quick",
           value_parser = clap::builder::PossibleValuesParser::new(ExperimentPreset::NAMES))]
     preset: String,
