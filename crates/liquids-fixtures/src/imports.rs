@@ -369,6 +369,63 @@ pub fn later_stage_dependencies(crates: &Path) -> Result<Vec<LaterStage>, String
     Ok(found)
 }
 
+/// Each crate's `[dependencies]` by its package name (serde, serde_json and thiserror aside),
+/// read from the manifests under `crates`.
+///
+/// # Errors
+/// A message naming a manifest that could not be read or parsed.
+pub fn manifest_dependencies(crates: &Path) -> Result<BTreeMap<String, BTreeSet<String>>, String> {
+    let mut out = BTreeMap::new();
+    let entries = fs::read_dir(crates).map_err(|e| format!("listing {}: {e}", crates.display()))?;
+    for entry in entries.flatten() {
+        let manifest = entry.path().join("Cargo.toml");
+        if !manifest.is_file() {
+            continue;
+        }
+        let text = fs::read_to_string(&manifest)
+            .map_err(|e| format!("reading {}: {e}", manifest.display()))?;
+        let doc: toml::Table =
+            toml::from_str(&text).map_err(|e| format!("parsing {}: {e}", manifest.display()))?;
+        let name = doc
+            .get("package")
+            .and_then(|p| p.get("name"))
+            .and_then(|n| n.as_str())
+            .ok_or_else(|| format!("{} has no package.name", manifest.display()))?;
+        let deps = doc.get("dependencies").and_then(|d| d.as_table());
+        let names = deps
+            .into_iter()
+            .flat_map(|t| t.keys())
+            .filter(|k| !matches!(k.as_str(), "serde" | "serde_json" | "thiserror"))
+            .cloned()
+            .collect();
+        out.insert(name.to_owned(), names);
+    }
+    Ok(out)
+}
+
+/// The crate table of ARCHITECTURE.md: each row's crate and the names its last column lists
+/// (before any `;`, which starts a note such as the dev-dependencies).
+pub fn architecture_table(text: &str) -> BTreeMap<String, BTreeSet<String>> {
+    let mut out = BTreeMap::new();
+    for line in text.lines() {
+        let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+        // "| `name` | concern | deps |" splits into ["", name, concern, deps, ""].
+        if cells.len() != 5 || !cells[1].starts_with("`liquids") {
+            continue;
+        }
+        let name = cells[1].trim_matches('`').to_owned();
+        let listed = cells[3].split(';').next().unwrap_or_default();
+        let deps = listed
+            .split(',')
+            .map(str::trim)
+            .filter(|d| !d.is_empty() && !d.starts_with('('))
+            .map(str::to_owned)
+            .collect();
+        out.insert(name, deps);
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -414,6 +471,35 @@ mod tests {
             found,
             vec![],
             "crates depending on a later stage (or on the fixtures)"
+        );
+    }
+
+    #[test]
+    fn the_architecture_crate_table_lists_each_manifests_dependencies() {
+        let text = fs::read_to_string(crates_dir().join("../ARCHITECTURE.md")).unwrap();
+        let table = architecture_table(&text);
+        let manifests = manifest_dependencies(&crates_dir()).unwrap();
+        assert_eq!(
+            table.keys().collect::<Vec<_>>(),
+            manifests.keys().collect::<Vec<_>>(),
+            "the table's crates"
+        );
+        for (name, deps) in &manifests {
+            assert_eq!(&table[name], deps, "ARCHITECTURE.md's row of {name}");
+        }
+    }
+
+    #[test]
+    fn a_table_row_gives_the_names_of_its_last_column_before_its_note() {
+        let table = architecture_table(
+            "| crate | concern | depends on |\n|---|---|---|\n| `liquids-sim` | the solver | liquids-scene, glam; dev: x |\n",
+        );
+        assert_eq!(
+            table["liquids-sim"],
+            ["liquids-scene", "glam"]
+                .map(String::from)
+                .into_iter()
+                .collect()
         );
     }
 
