@@ -362,80 +362,11 @@ pub fn fit(
         });
     }
     let mut rows: Vec<Row> = Vec::new();
-    #[allow(clippy::type_complexity)]
-    let mut shows: Vec<(
-        String,
-        PathBuf,
-        Region,
-        Vec<(usize, Vec<f32>, (usize, usize))>,
-    )> = Vec::new();
+    let mut shows: Vec<Shown> = Vec::new();
     for item in &items {
-        let Item {
-            part,
-            kind,
-            id,
-            seq_dir: dir,
-            sim_dir,
-            meta,
-        } = item;
-        let part = *part;
-        let volumes = liquids_sim::volumes::read_or_measure(sim_dir)?;
-        let scene = Scene::new(meta.sim_config.scene)?;
-        let region = target_region(&scene, &meta.camera);
-        let mut stream = Streamer::new(net);
-        let mut sums = [0.0f64; 2];
-        let dt = 1.0 / meta.fps;
-        let n = meta.frames[1] - meta.frames[0];
-        let shown: Vec<usize> = (1..=4)
-            .map(|q| meta.frames[0] + (q * n / 4).min(n - 1))
-            .collect();
-        let mut panels = Vec::new();
-        let ml = |k: usize| {
-            volumes
-                .get(k)
-                .map(|v| v.target_ml)
-                .ok_or_else(|| Error::Format {
-                    path: sim_dir.join("volumes.csv"),
-                    what: format!("no frame {k}, sequence {id} renders it"),
-                })
-        };
-        let first_ml = ml(meta.frames[0])?;
-        let pair = format!(
-            "{}>{}",
-            meta.sim_config.scene.source, meta.sim_config.scene.target
-        );
-        let seq = liquids_render::SequenceDir::new(dir);
-        for k in meta.frames[0]..meta.frames[1] {
-            let labels = decode(&seq.labels(k))?.to_rgba8();
-            let rgb = match input {
-                Input::Rgb => Some(decode(&seq.rgb(k))?.to_rgb8()),
-                Input::Segmented { .. } => None,
-            };
-            let (x, (w, h)) = perception::network_input(input, rgb.as_ref(), &labels, device)?;
-            let (_, prob) = stream.push(x)?;
-            if part == Part::Test && shown.contains(&k) {
-                panels.push((k, prob.clone(), (w, h)));
-            }
-            let source = source_mask(&labels, w, h, cfg.source_grow_px);
-            for (s, v) in sums.iter_mut().zip(features(&prob, w, h, &region, &source)) {
-                *s += v * dt;
-            }
-            let truth_ml = ml(k)?;
-            rows.push(Row {
-                part,
-                kind: *kind,
-                pair: pair.clone(),
-                sequence: id.clone(),
-                frame: k,
-                sums: sums.to_vec(),
-                pixels: liquid_pixels(&prob, w, h, &region),
-                truth_ml,
-                added_ml: truth_ml - first_ml,
-            });
-        }
-        if !panels.is_empty() {
-            shows.push((id.clone(), dir.clone(), region, panels));
-        }
+        let (item_rows, shown) = measure(item, net, input, device, cfg.source_grow_px)?;
+        rows.extend(item_rows);
+        shows.extend(shown);
         done += 1;
         progress(done, total);
     }
@@ -492,24 +423,7 @@ pub fn fit(
         sequences: KindFigures::default(),
         pours: None,
     };
-    let mut csv = String::from("part,kind,sequence,frame,truth_ml,estimate_ml,baseline_ml\n");
-    for r in &rows {
-        let (e, b) = (estimate(&model, r), model.baseline(r.pixels));
-        csv.push_str(&format!(
-            "{},{},{},{},{:.3},{:.3},{:.3}\n",
-            if r.part == Part::Train {
-                "train"
-            } else {
-                "test"
-            },
-            r.kind.name(),
-            r.sequence,
-            r.frame,
-            r.truth_ml,
-            e,
-            b
-        ));
-    }
+    let csv = frames_csv(&model, &rows);
     let of = |part: Part, kind: Option<Kind>| -> Vec<&Row> {
         rows.iter()
             .filter(|r| r.part == part && kind.is_none_or(|k| r.kind == k))
@@ -558,9 +472,142 @@ pub fn fit(
     }
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     crate::write_atomic(&out.join("frames.csv"), csv.as_bytes())?;
-    let figs = out.join("heldout");
-    std::fs::create_dir_all(&figs).map_err(|e| Error::io(&figs, e))?;
-    for (id, dir, region, panels) in &shows {
+    write_heldout_panels(&out.join("heldout"), &shows, &rows, &model)?;
+    model.write(out)?;
+    Ok(model)
+}
+
+/// A held-out sequence's frames shown in `heldout/SEQ.png`: its id, directory, the target's
+/// region, and per shown frame its number, the network's map and the map's size.
+struct Shown {
+    id: String,
+    dir: PathBuf,
+    region: Region,
+    panels: Vec<(usize, Vec<f32>, (usize, usize))>,
+}
+
+/// Streams the network `net` (seeing `input`) over the frames of `item`: each frame's
+/// measures (the inflow features' running sums, the liquid pixels, the truth), and the frames
+/// of a held-out item to show.
+fn measure(
+    item: &Item,
+    net: &liquids_nets::Net,
+    input: Input,
+    device: &Device,
+    source_grow_px: usize,
+) -> Result<(Vec<Row>, Option<Shown>)> {
+    let Item {
+        part,
+        kind,
+        id,
+        seq_dir: dir,
+        sim_dir,
+        meta,
+    } = item;
+    let part = *part;
+    let volumes = liquids_sim::volumes::read_or_measure(sim_dir)?;
+    let scene = Scene::new(meta.sim_config.scene)?;
+    let region = target_region(&scene, &meta.camera);
+    let mut stream = Streamer::new(net);
+    let mut sums = [0.0f64; 2];
+    let dt = 1.0 / meta.fps;
+    let n = meta.frames[1] - meta.frames[0];
+    let shown: Vec<usize> = (1..=4)
+        .map(|q| meta.frames[0] + (q * n / 4).min(n - 1))
+        .collect();
+    let mut panels = Vec::new();
+    let mut rows = Vec::new();
+    let ml = |k: usize| {
+        volumes
+            .get(k)
+            .map(|v| v.target_ml)
+            .ok_or_else(|| Error::Format {
+                path: sim_dir.join("volumes.csv"),
+                what: format!("no frame {k}, sequence {id} renders it"),
+            })
+    };
+    let first_ml = ml(meta.frames[0])?;
+    let pair = format!(
+        "{}>{}",
+        meta.sim_config.scene.source, meta.sim_config.scene.target
+    );
+    let seq = liquids_render::SequenceDir::new(dir);
+    for k in meta.frames[0]..meta.frames[1] {
+        let labels = decode(&seq.labels(k))?.to_rgba8();
+        let rgb = match input {
+            Input::Rgb => Some(decode(&seq.rgb(k))?.to_rgb8()),
+            Input::Segmented { .. } => None,
+        };
+        let (x, (w, h)) = perception::network_input(input, rgb.as_ref(), &labels, device)?;
+        let (_, prob) = stream.push(x)?;
+        if part == Part::Test && shown.contains(&k) {
+            panels.push((k, prob.clone(), (w, h)));
+        }
+        let source = source_mask(&labels, w, h, source_grow_px);
+        for (s, v) in sums.iter_mut().zip(features(&prob, w, h, &region, &source)) {
+            *s += v * dt;
+        }
+        let truth_ml = ml(k)?;
+        rows.push(Row {
+            part,
+            kind: *kind,
+            pair: pair.clone(),
+            sequence: id.clone(),
+            frame: k,
+            sums: sums.to_vec(),
+            pixels: liquid_pixels(&prob, w, h, &region),
+            truth_ml,
+            added_ml: truth_ml - first_ml,
+        });
+    }
+    let shown = (!panels.is_empty()).then(|| Shown {
+        id: id.clone(),
+        dir: dir.clone(),
+        region,
+        panels,
+    });
+    Ok((rows, shown))
+}
+
+/// `frames.csv`: every frame fitted and scored, with the model's and the baseline's estimate.
+fn frames_csv(model: &VolumeModel, rows: &[Row]) -> String {
+    let mut csv = String::from("part,kind,sequence,frame,truth_ml,estimate_ml,baseline_ml\n");
+    for r in rows {
+        let (e, b) = (estimate(model, r), model.baseline(r.pixels));
+        csv.push_str(&format!(
+            "{},{},{},{},{:.3},{:.3},{:.3}\n",
+            if r.part == Part::Train {
+                "train"
+            } else {
+                "test"
+            },
+            r.kind.name(),
+            r.sequence,
+            r.frame,
+            r.truth_ml,
+            e,
+            b
+        ));
+    }
+    csv
+}
+
+/// `heldout/SEQ.png` of each shown sequence: its shown frames' heatmaps over the colour frame,
+/// the region outlined, the truth and the estimate.
+fn write_heldout_panels(
+    figs: &Path,
+    shows: &[Shown],
+    rows: &[Row],
+    model: &VolumeModel,
+) -> Result<()> {
+    std::fs::create_dir_all(figs).map_err(|e| Error::io(figs, e))?;
+    for Shown {
+        id,
+        dir,
+        region,
+        panels,
+    } in shows
+    {
         let mut row = Vec::new();
         for (k, prob, size) in panels {
             let p = liquids_render::SequenceDir::new(dir).rgb(*k);
@@ -574,7 +621,7 @@ pub fn fit(
                     &mut panel,
                     3.0,
                     12.0,
-                    &format!("{:.0} ml, est. {:.0}", r.truth_ml, estimate(&model, r)),
+                    &format!("{:.0} ml, est. {:.0}", r.truth_ml, estimate(model, r)),
                     liquids_eval::raster::Anchor::Start,
                     false,
                     [255, 255, 255],
@@ -587,6 +634,5 @@ pub fn fit(
             &figs.join(format!("{id}.png")),
         )?;
     }
-    model.write(out)?;
-    Ok(model)
+    Ok(())
 }
