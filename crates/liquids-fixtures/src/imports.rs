@@ -323,58 +323,11 @@ pub struct LaterStage {
     pub dependency: String,
 }
 
-/// Checks every crate under `crates/` against [`STAGES`]: each `liquids-*` entry of a crate's
-/// `[dependencies]` must be an earlier stage, and no crate but the CLI may be missing from
-/// the list.
-///
-/// # Errors
-/// A message naming a manifest that could not be read or parsed, or a crate not in [`STAGES`].
-pub fn later_stage_dependencies(crates: &Path) -> Result<Vec<LaterStage>, String> {
-    let mut found = Vec::new();
-    let entries = fs::read_dir(crates).map_err(|e| format!("listing {}: {e}", crates.display()))?;
-    let mut dirs: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
-    dirs.sort();
-    for dir in dirs {
-        let manifest = dir.join("Cargo.toml");
-        if !manifest.is_file() {
-            continue;
-        }
-        let text = fs::read_to_string(&manifest)
-            .map_err(|e| format!("reading {}: {e}", manifest.display()))?;
-        let doc: toml::Table =
-            toml::from_str(&text).map_err(|e| format!("parsing {}: {e}", manifest.display()))?;
-        let name = doc
-            .get("package")
-            .and_then(|p| p.get("name"))
-            .and_then(|n| n.as_str())
-            .ok_or_else(|| format!("{} has no package.name", manifest.display()))?
-            .to_owned();
-        let stage = STAGES
-            .iter()
-            .position(|s| *s == name)
-            .ok_or_else(|| format!("{name} ({}) is not in STAGES", manifest.display()))?;
-        let deps = doc.get("dependencies").and_then(|d| d.as_table());
-        for dep in deps.into_iter().flat_map(|t| t.keys()) {
-            if let Some(dep_stage) = STAGES.iter().position(|s| s == dep) {
-                let fixtures = dep == "liquids-fixtures";
-                if dep_stage >= stage || fixtures {
-                    found.push(LaterStage {
-                        krate: name.clone(),
-                        dependency: dep.clone(),
-                    });
-                }
-            }
-        }
-    }
-    Ok(found)
-}
-
-/// Each crate's `[dependencies]` by its package name (serde, serde_json and thiserror aside),
-/// read from the manifests under `crates`.
+/// Every crate under `crates/`: its package name, and the names in its `[dependencies]`.
 ///
 /// # Errors
 /// A message naming a manifest that could not be read or parsed.
-pub fn manifest_dependencies(crates: &Path) -> Result<BTreeMap<String, BTreeSet<String>>, String> {
+fn manifests(crates: &Path) -> Result<BTreeMap<String, BTreeSet<String>>, String> {
     let mut out = BTreeMap::new();
     let entries = fs::read_dir(crates).map_err(|e| format!("listing {}: {e}", crates.display()))?;
     for entry in entries.flatten() {
@@ -392,15 +345,50 @@ pub fn manifest_dependencies(crates: &Path) -> Result<BTreeMap<String, BTreeSet<
             .and_then(|n| n.as_str())
             .ok_or_else(|| format!("{} has no package.name", manifest.display()))?;
         let deps = doc.get("dependencies").and_then(|d| d.as_table());
-        let names = deps
-            .into_iter()
-            .flat_map(|t| t.keys())
-            .filter(|k| !matches!(k.as_str(), "serde" | "serde_json" | "thiserror"))
-            .cloned()
-            .collect();
+        let names = deps.into_iter().flat_map(|t| t.keys()).cloned().collect();
         out.insert(name.to_owned(), names);
     }
     Ok(out)
+}
+
+/// Checks every crate under `crates/` against [`STAGES`]: each `liquids-*` entry of a crate's
+/// `[dependencies]` must be an earlier stage, and no crate but the CLI may be missing from
+/// the list.
+///
+/// # Errors
+/// A message naming a manifest that could not be read or parsed, or a crate not in [`STAGES`].
+pub fn later_stage_dependencies(crates: &Path) -> Result<Vec<LaterStage>, String> {
+    let mut found = Vec::new();
+    for (name, deps) in manifests(crates)? {
+        let stage = STAGES
+            .iter()
+            .position(|s| *s == name)
+            .ok_or_else(|| format!("{name} (under {}) is not in STAGES", crates.display()))?;
+        for dep in deps {
+            if let Some(dep_stage) = STAGES.iter().position(|s| *s == dep) {
+                if dep_stage >= stage || dep == "liquids-fixtures" {
+                    found.push(LaterStage {
+                        krate: name.clone(),
+                        dependency: dep,
+                    });
+                }
+            }
+        }
+    }
+    Ok(found)
+}
+
+/// Each crate's `[dependencies]` by its package name (serde, serde_json and thiserror aside),
+/// read from the manifests under `crates`.
+///
+/// # Errors
+/// A message naming a manifest that could not be read or parsed.
+pub fn manifest_dependencies(crates: &Path) -> Result<BTreeMap<String, BTreeSet<String>>, String> {
+    let mut all = manifests(crates)?;
+    for deps in all.values_mut() {
+        deps.retain(|k| !matches!(k.as_str(), "serde" | "serde_json" | "thiserror"));
+    }
+    Ok(all)
 }
 
 /// The crate table of ARCHITECTURE.md: each row's crate and the names its last column lists
