@@ -37,9 +37,12 @@ def liquids_bin():
 
 
 @pytest.fixture(scope="session")
-def run_liquids(liquids_bin):
+def run_liquids(liquids_bin, tmp_path_factory):
+    # Shipped networks named on the command line are written out here, not in ~/.cache.
+    env = dict(os.environ, LIQUIDS_CACHE=str(tmp_path_factory.mktemp("cache")))
+
     def run(*args):
-        r = subprocess.run([str(liquids_bin), "--quiet", *map(str, args)], capture_output=True, text=True)
+        r = subprocess.run([str(liquids_bin), "--quiet", *map(str, args)], capture_output=True, text=True, env=env)
         if r.returncode != 0:
             raise AssertionError(f"liquids {' '.join(map(str, args))} failed ({r.returncode}):\n{r.stdout}\n{r.stderr}")
         return r.stdout

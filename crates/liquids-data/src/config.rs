@@ -43,6 +43,10 @@ pub struct DatasetConfig {
     pub spp: u32,
     /// The render variables sequences are sampled from.
     pub grid: GridConfig,
+    /// The camera and the light randomised per sequence, around the grid's values (absent:
+    /// off, the grid's values alone).
+    #[serde(default, skip_serializing_if = "crate::randomise::Randomise::is_off")]
+    pub randomise: crate::randomise::Randomise,
     /// Share of simulations held out for testing (whole simulations).
     pub test_share: f64,
 }
@@ -104,6 +108,7 @@ impl DatasetConfig {
                     iors: vec![1.1, 1.2, 1.33],
                     reflectivities: vec![0.2, 0.0],
                 },
+                randomise: Default::default(),
                 test_share: 0.2,
             }),
             "quick" => Ok(DatasetConfig {
@@ -142,6 +147,7 @@ impl DatasetConfig {
                     iors: vec![1.1, 1.2, 1.33],
                     reflectivities: vec![0.2, 0.0],
                 },
+                randomise: Default::default(),
                 test_share: 0.34,
             }),
             // The quick grid on 36 pours: each source into each target at 60 and 90 % fills,
@@ -313,6 +319,7 @@ impl DatasetConfig {
                 "must be in [0, 1]",
             ));
         }
+        self.randomise.validate()?;
         if !(0.0..1.0).contains(&self.test_share) {
             return Err(bad(
                 "test_share",
@@ -416,6 +423,12 @@ const TOML_HELP: &str = "\
 #                 photographic background always comes with its own panorama
 #   cup_textures, bowl_textures   0..6
 #   iors          indices of refraction; reflectivities: 0.2 (normal) and/or 0.0 (none)
+# [randomise]     optional: per sequence, drawn uniformly around the grid's values (0: off)
+#   camera_offset_m     the eye moved up to this far along each axis (m, at most 0.25)
+#   camera_angle_deg    turned up to this in yaw and pitch, half in roll (degrees, at most 30)
+#   focal_range         the focal length scaled by 1 +- this (at most 0.5)
+#   env_yaw             true: the panorama turned about the vertical at random
+#   exposure_range_ev   an HDR panorama's exposure moved up to this many stops (at most 3)
 
 ";
 

@@ -18,8 +18,10 @@ pub mod config;
 pub mod dataset_dir;
 pub mod generate;
 pub mod plan;
+pub mod randomise;
 pub mod reader;
 pub mod real;
+pub mod seed;
 pub mod verify;
 
 pub use augment::Augment;
@@ -32,6 +34,7 @@ pub use generate::{generate, Event, Phase, Shard, Summary};
 /// path every later crate names it by.
 pub use liquids_render::labels::Target;
 pub use plan::{plan, DatasetJson, Experiment, Part, SequenceEntry};
+pub use randomise::Randomise;
 pub use reader::{Dataset, DatasetKind, FrameDataset, Input, Loader, RunDataset, Sample, Seq};
 pub use real::{RealDatasetJson, Recording};
 

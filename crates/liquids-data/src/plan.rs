@@ -143,6 +143,15 @@ pub struct SequenceEntry {
     pub reflectivity: f32,
     /// Liquid rendered (false: a negative sequence).
     pub liquid: bool,
+    /// The camera moved off the view's pose ([`crate::randomise`]; absent: not moved).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_jitter: Option<liquids_render::camera::CameraJitter>,
+    /// The panorama's turn about the vertical (radians; absent: not turned).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env_yaw_rad: Option<f32>,
+    /// The panorama's exposure (stops; absent: the default).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env_exposure_ev: Option<f32>,
     /// Its part in each experiment.
     pub splits: Splits,
 }
@@ -163,6 +172,9 @@ impl SequenceEntry {
             height: cfg.height,
             frames: Some(cfg.frames),
             spp: cfg.spp,
+            camera_jitter: self.camera_jitter,
+            env_yaw_rad: self.env_yaw_rad,
+            env_exposure_ev: self.env_exposure_ev,
             ..RenderConfig::default()
         }
     }
@@ -182,13 +194,7 @@ pub fn is_safe_name(s: &str) -> bool {
             .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
 }
 
-/// SplitMix64: a seed for stream `k` of a dataset seeded `seed`.
-pub fn derive_seed(seed: u64, k: u64) -> u64 {
-    let mut z = seed ^ k.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+pub use crate::seed::derive_seed;
 
 fn pick<T: Copy>(rng: &mut ChaCha8Rng, v: &[T]) -> T {
     v[rng.random_range(0..v.len() as u32) as usize]
@@ -261,6 +267,7 @@ pub fn plan(cfg: &DatasetConfig) -> Result<DatasetJson> {
             let test = test_sims.contains(&sim.id);
             let part = if test { Part::Test } else { Part::Train };
             let fixed = is_fixed_view(&view).then_some(part);
+            let drawn = cfg.randomise.draw(cfg.seed, k as u64);
             let e2 = match (test, view.distance) {
                 (true, Distance::Mid) => Some(Part::Test),
                 (false, Distance::Near | Distance::Far) => Some(Part::Train),
@@ -277,6 +284,9 @@ pub fn plan(cfg: &DatasetConfig) -> Result<DatasetJson> {
                 ior,
                 reflectivity,
                 liquid,
+                camera_jitter: drawn.camera,
+                env_yaw_rad: drawn.env_yaw_rad,
+                env_exposure_ev: drawn.env_exposure_ev,
                 splits: Splits {
                     e1: fixed,
                     e2,
@@ -430,6 +440,55 @@ mod tests {
                 None => {}
             }
         }
+    }
+
+    #[test]
+    fn randomisation_adds_its_draws_and_leaves_every_grid_draw_and_the_plain_bytes_alone() {
+        let plain = DatasetConfig::preset("standard").unwrap();
+        let a = plan(&plain).unwrap();
+        let text = serde_json::to_string(&a).unwrap();
+        for key in [
+            "randomise",
+            "camera_jitter",
+            "env_yaw_rad",
+            "env_exposure_ev",
+        ] {
+            assert!(
+                !text.contains(key),
+                "a plan without randomisation writes {key}"
+            );
+        }
+        let mut cfg = plain.clone();
+        cfg.randomise = crate::randomise::Randomise {
+            camera_offset_m: 0.03,
+            camera_angle_deg: 5.0,
+            focal_range: 0.1,
+            env_yaw: true,
+            exposure_range_ev: 0.0,
+        };
+        let b = plan(&cfg).unwrap();
+        for (k, (x, y)) in a.sequences.iter().zip(&b.sequences).enumerate() {
+            let drawn = cfg.randomise.draw(cfg.seed, k as u64);
+            assert_eq!(
+                (y.camera_jitter, y.env_yaw_rad, y.env_exposure_ev),
+                (drawn.camera, drawn.env_yaw_rad, None)
+            );
+            assert_eq!(
+                &SequenceEntry {
+                    camera_jitter: None,
+                    env_yaw_rad: None,
+                    ..y.clone()
+                },
+                x
+            );
+            let r = y.render_config(&cfg);
+            assert_eq!(
+                (r.camera_jitter, r.env_yaw_rad),
+                (y.camera_jitter, y.env_yaw_rad)
+            );
+        }
+        let back: DatasetJson = serde_json::from_str(&serde_json::to_string(&b).unwrap()).unwrap();
+        assert_eq!(back, b);
     }
 
     #[test]

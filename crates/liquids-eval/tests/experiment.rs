@@ -529,3 +529,52 @@ fn an_unknown_preset_is_named() {
         .to_string()
         .contains("huge"));
 }
+
+#[test]
+fn shipping_copies_each_trained_network_with_the_figures_the_experiment_measured() {
+    use liquids_eval::experiment::{ship::ship, ExperimentDir};
+    let f = first();
+    let d = tempfile::tempdir().unwrap();
+    let models = d.path().join("models");
+    let index = ship(
+        &ExperimentDir::new(&f.out),
+        &models,
+        "0123abc",
+        "2026-12-24",
+    )
+    .unwrap();
+    assert_eq!(index.models.len(), f.rows.len());
+    assert_eq!(liquids_nets::shipped::Index::read(&models).unwrap(), index);
+    let times = StageTimes::read(&f.out).unwrap();
+    for (m, r) in index.models.iter().zip(&f.rows) {
+        let name = format!("{}-{}", r.experiment, r.model);
+        assert_eq!(
+            (m.name.as_str(), m.kind, m.task),
+            (name.as_str(), r.model, r.task)
+        );
+        assert_eq!(m.results.best_f1, r.summary.slacks[2].best_f1, "{name}");
+        assert_eq!(m.results.test_sequences, r.sequences);
+        assert_eq!(m.trained.commit, "0123abc");
+        assert_eq!(
+            m.trained.train_seconds,
+            times.0.get(&format!("train {name}")).map(|t| t.seconds)
+        );
+        // The final checkpoint's weights, byte for byte, and no optimizer state.
+        let run = RunDir::new(f.out.join("runs").join(&name));
+        let shipped = RunDir::new(models.join(&name));
+        assert_eq!(
+            std::fs::read(shipped.latest_weights().unwrap()).unwrap(),
+            std::fs::read(run.latest_weights().unwrap()).unwrap()
+        );
+        assert_eq!(shipped.config().unwrap(), run.config().unwrap());
+        assert!(!shipped
+            .latest_checkpoint()
+            .unwrap()
+            .join(RunDir::OPTIMIZER)
+            .exists());
+        assert_eq!(models.join(&m.weights), shipped.latest_weights().unwrap());
+    }
+    // A directory that is no experiment: the error names its results.json.
+    let err = ship(&ExperimentDir::new(d.path()), &models, "x", "2026-12-24").unwrap_err();
+    assert!(err.to_string().contains("results.json"), "{err}");
+}

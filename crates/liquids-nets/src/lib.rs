@@ -17,6 +17,7 @@ pub mod model;
 pub mod npy;
 pub mod pool;
 pub mod run_dir;
+pub mod shipped;
 pub mod training;
 pub mod weights;
 
@@ -57,6 +58,14 @@ pub enum Error {
     /// A name error.
     #[error(transparent)]
     Scene(#[from] liquids_scene::Error),
+    /// Neither a path nor the name of a shipped network.
+    #[error("{given}: no such file or directory, nor a shipped network (shipped: {names}; `liquids models` lists them)")]
+    UnknownModel {
+        /// What was given.
+        given: String,
+        /// The shipped names, comma-separated.
+        names: String,
+    },
 }
 
 /// Result with this crate's [`Error`].

@@ -341,14 +341,20 @@ impl InitRecord {
 
     /// The record of the weights file `weights` now.
     pub fn of_file(weights: PathBuf) -> Result<InitRecord> {
-        use sha2::Digest as _;
         let bytes = std::fs::read(&weights).map_err(io_err(&weights))?;
-        let sha256 = sha2::Sha256::digest(&bytes)
-            .iter()
-            .map(|b| format!("{b:02x}"))
-            .collect();
+        let sha256 = sha256_hex(&bytes);
         Ok(InitRecord { weights, sha256 })
     }
+}
+
+/// SHA-256 of `bytes`, lower-case hex: how a run records the weights it started from and how
+/// the shipped networks' index names their weights.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest as _;
+    sha2::Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }
 
 fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {

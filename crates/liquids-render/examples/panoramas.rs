@@ -14,7 +14,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for p in Photo::ALL {
         let opts = PanoramaOptions {
             exposure_ev: ev,
-            any_aspect: false,
+            ..PanoramaOptions::default()
         };
         let env = Environment::load(&Source::Photo(p), &opts)?;
         let a = env.ambient;

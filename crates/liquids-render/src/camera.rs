@@ -313,6 +313,112 @@ impl Camera {
     }
 }
 
+/// A camera moved off its view's pose: the domain randomisation of viewpoint and lens, so
+/// that a network sees the pour from more places than the 48 named views (each a fixed pose
+/// relative to the pour) and learns the liquid's look rather than where in the image it
+/// stands. Labels and depth follow the moved camera exactly.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraJitter {
+    /// The eye moved by this in world coordinates (m; `x` east, `y` north, `z` up).
+    pub offset_m: [f32; 3],
+    /// Turned about the world's vertical (degrees, positive: to the left, counter-clockwise
+    /// seen from above).
+    pub yaw_deg: f32,
+    /// Tilted about the image's right axis (degrees, positive: up).
+    pub pitch_deg: f32,
+    /// Rolled about the viewing direction (degrees, positive: counter-clockwise as seen).
+    pub roll_deg: f32,
+    /// Focal length over the view's (unitless; 1: [`VFOV_DEG`]; above 1 zooms in).
+    pub focal_scale: f32,
+}
+
+/// The largest eye offset [`CameraJitter::validate`] accepts, per axis (m).
+pub const MAX_JITTER_OFFSET_M: f32 = 0.25;
+/// The largest turn [`CameraJitter::validate`] accepts, per angle (degrees).
+pub const MAX_JITTER_ANGLE_DEG: f32 = 30.0;
+/// The focal scales [`CameraJitter::validate`] accepts.
+pub const JITTER_FOCAL_SCALES: std::ops::RangeInclusive<f32> = 0.5..=2.0;
+
+impl CameraJitter {
+    /// No move: the view's camera.
+    pub const NONE: CameraJitter = CameraJitter {
+        offset_m: [0.0; 3],
+        yaw_deg: 0.0,
+        pitch_deg: 0.0,
+        roll_deg: 0.0,
+        focal_scale: 1.0,
+    };
+
+    /// Checks every value, naming the field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |name: &'static str, value: f32, why: String| Error::BadValue {
+            name,
+            value: value.to_string(),
+            why,
+        };
+        for v in self.offset_m {
+            if !(v.is_finite() && v.abs() <= MAX_JITTER_OFFSET_M) {
+                return Err(bad(
+                    "camera_jitter.offset_m",
+                    v,
+                    format!("must be within +-{MAX_JITTER_OFFSET_M} m"),
+                ));
+            }
+        }
+        for (name, v) in [
+            ("camera_jitter.yaw_deg", self.yaw_deg),
+            ("camera_jitter.pitch_deg", self.pitch_deg),
+            ("camera_jitter.roll_deg", self.roll_deg),
+        ] {
+            if !(v.is_finite() && v.abs() <= MAX_JITTER_ANGLE_DEG) {
+                return Err(bad(
+                    name,
+                    v,
+                    format!("must be within +-{MAX_JITTER_ANGLE_DEG} degrees"),
+                ));
+            }
+        }
+        if !(self.focal_scale.is_finite() && JITTER_FOCAL_SCALES.contains(&self.focal_scale)) {
+            return Err(bad(
+                "camera_jitter.focal_scale",
+                self.focal_scale,
+                format!(
+                    "must be in [{}, {}]",
+                    JITTER_FOCAL_SCALES.start(),
+                    JITTER_FOCAL_SCALES.end()
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Camera {
+    /// This camera moved by `j`: the eye offset, then yaw about the world's `z`, pitch about
+    /// the (turned) right axis, roll about the (turned) viewing direction, and the focal
+    /// length scaled (the vertical field of view `2 atan(tan(vfov / 2) / focal_scale)`).
+    pub fn jittered(&self, j: &CameraJitter) -> Camera {
+        use glam::Quat;
+        let yaw = Quat::from_axis_angle(Vec3::Z, j.yaw_deg.to_radians());
+        let (f1, r1, u1) = (yaw * self.forward, yaw * self.right, yaw * self.up);
+        let pitch = Quat::from_axis_angle(r1, j.pitch_deg.to_radians());
+        let (f2, u2) = (pitch * f1, pitch * u1);
+        let roll = Quat::from_axis_angle(f2, -j.roll_deg.to_radians());
+        let (r3, u3) = (roll * r1, roll * u2);
+        let vfov = 2.0 * (self.tan_half() / j.focal_scale).atan().to_degrees();
+        Camera {
+            eye: self.eye + Vec3::from_array(j.offset_m),
+            forward: f2.normalize(),
+            right: r3.normalize(),
+            up: u3.normalize(),
+            vfov_deg: vfov,
+            width: self.width,
+            height: self.height,
+        }
+    }
+}
+
 /// The fixed sub-pixel sample positions of `spp` samples, in `[0, 1)^2`: an `n x n` stratified
 /// grid of cell centres when `spp = n * n`, the pixel centre for 1, else `spp` rows of a
 /// rank-1 lattice (one sample per row and per column stratum).
@@ -380,6 +486,63 @@ mod tests {
         .camera(focus, 400, 300);
         assert!(s.eye.y < focus.y && s.eye.z > focus.z);
         assert!((s.forward.z + 45f32.to_radians().sin()).abs() < 1e-5);
+    }
+
+    #[test]
+    fn a_jittered_camera_moves_turns_and_zooms_as_its_fields_say() {
+        let focus = Vec3::new(0.05, 0.0, 0.12);
+        let c = View::all()[0].camera(focus, 400, 300);
+        let none = CameraJitter::NONE;
+        let same = c.jittered(&none);
+        assert!((same.eye - c.eye).length() < 1e-7 && (same.forward - c.forward).length() < 1e-6);
+        assert!((same.vfov_deg - c.vfov_deg).abs() < 1e-4);
+        // Turned to the left, the focus moves right in the image; tilted up, it moves down.
+        let (x, y, _) = c
+            .jittered(&CameraJitter {
+                yaw_deg: 5.0,
+                ..none
+            })
+            .project(focus)
+            .unwrap();
+        assert!(x > 210.0 && (y - 150.0).abs() < 1.0, "{x} {y}");
+        let (x, y, _) = c
+            .jittered(&CameraJitter {
+                pitch_deg: 5.0,
+                ..none
+            })
+            .project(focus)
+            .unwrap();
+        assert!(y > 160.0 && (x - 200.0).abs() < 1e-2, "{x} {y}");
+        // Rolled, the frame stays orthonormal and the centre stays put.
+        let r = c.jittered(&CameraJitter {
+            roll_deg: 10.0,
+            ..none
+        });
+        assert!(r.right.dot(r.up).abs() < 1e-6 && r.forward.dot(r.right).abs() < 1e-6);
+        let (x, y, _) = r.project(focus).unwrap();
+        assert!((x - 200.0).abs() < 1e-2 && (y - 150.0).abs() < 1e-2);
+        // A longer focal length narrows the field: a point off-centre moves outwards.
+        let off = focus + c.right * 0.02;
+        let (x1, _, _) = c.project(off).unwrap();
+        let (x2, _, _) = c
+            .jittered(&CameraJitter {
+                focal_scale: 1.5,
+                ..none
+            })
+            .project(off)
+            .unwrap();
+        assert!(
+            ((x2 - 200.0) / (x1 - 200.0) - 1.5).abs() < 1e-3,
+            "{x1} {x2}"
+        );
+        let err = CameraJitter {
+            pitch_deg: 45.0,
+            ..none
+        }
+        .validate()
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("pitch_deg"), "{err}");
     }
 
     #[test]

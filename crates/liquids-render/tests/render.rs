@@ -878,7 +878,7 @@ fn bad_panoramas_are_refused_with_the_file_named() {
         &Source::Photo(Photo::Night),
         &PanoramaOptions {
             exposure_ev: Some(f32::NAN),
-            any_aspect: false,
+            ..PanoramaOptions::default()
         },
     )
     .unwrap_err()
@@ -1049,4 +1049,82 @@ fn a_photographic_background_shows_the_environment_as_the_camera_sees_it() {
         agreement(4.0, &env) < a0 - 0.1,
         "the pan did not move the backdrop"
     );
+}
+
+#[test]
+fn a_turned_panorama_relights_the_frame_and_a_moved_camera_moves_its_labels() {
+    use liquids_render::camera::CameraJitter;
+    let dir = tempfile::tempdir().unwrap();
+    let sim = dir.path().join("sim");
+    tiny_sim(&sim);
+    let cfg = RenderConfig {
+        env: Source::Photo(Photo::Courtyard),
+        ..small([3, 4])
+    };
+    let render = |name: &str, c: &RenderConfig| {
+        let out = dir.path().join(name);
+        render_sequence(&sim, &out, c, &mut |_, _| {}).unwrap();
+        let read = |f: &str| std::fs::read(out.join(f)).unwrap();
+        (
+            read("rgb/000003.png"),
+            read("labels/000003.png"),
+            read("depth/000003.png"),
+        )
+    };
+    let plain = render("plain", &cfg);
+    // The light turned: other colours, the same labels and depth.
+    let turned = render(
+        "turned",
+        &RenderConfig {
+            env_yaw_rad: Some(2.0),
+            ..cfg.clone()
+        },
+    );
+    assert_ne!(turned.0, plain.0);
+    assert_eq!((&turned.1, &turned.2), (&plain.1, &plain.2));
+    // A camera moved by nothing is the view's camera, byte for byte.
+    let none = CameraJitter::NONE;
+    let still = render(
+        "still",
+        &RenderConfig {
+            camera_jitter: Some(none),
+            ..cfg.clone()
+        },
+    );
+    assert_eq!(still, plain);
+    // Turned to the left: the scene, and its labels, move right in the image.
+    let moved = render(
+        "moved",
+        &RenderConfig {
+            camera_jitter: Some(CameraJitter {
+                yaw_deg: 6.0,
+                ..none
+            }),
+            ..cfg.clone()
+        },
+    );
+    let centroid_x = |png: &[u8]| {
+        let l = image::load_from_memory(png).unwrap().to_rgba8();
+        let (mut sx, mut n) = (0.0f64, 0.0f64);
+        for (x, _, p) in l.enumerate_pixels() {
+            if p.0[3] != 0 {
+                sx += x as f64;
+                n += 1.0;
+            }
+        }
+        sx / n.max(1.0)
+    };
+    let (a, b) = (centroid_x(&plain.1), centroid_x(&moved.1));
+    assert!(b > a + 1.0, "objects' centroid {a} -> {b}");
+    let bad = RenderConfig {
+        camera_jitter: Some(CameraJitter {
+            focal_scale: 5.0,
+            ..none
+        }),
+        ..cfg.clone()
+    };
+    let err = render_sequence(&sim, &dir.path().join("bad"), &bad, &mut |_, _| {})
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("focal_scale"), "{err}");
 }

@@ -31,6 +31,9 @@ enum Command {
     Train(cmd::train::Args),
     /// Run a trained network on images, frames or a video.
     Predict(cmd::predict::Args),
+    /// The shipped networks (the standard experiment's eight): their results and provenance;
+    /// use a name wherever a checkpoint is taken.
+    Models(cmd::models::Args),
     /// Real video: calibrate a thermal camera to the RGB one, import labelled recordings, or
     /// test the path on the synthetic rig.
     Real(cmd::real::Args),
@@ -63,6 +66,7 @@ fn main() {
         Command::Dataset(a) => cmd::dataset::run(a, cli.quiet),
         Command::Train(a) => cmd::train::run(a, cli.quiet),
         Command::Predict(a) => cmd::predict::run(a, cli.quiet),
+        Command::Models(a) => cmd::models::run(a, cli.quiet),
         Command::Eval(a) => cmd::eval::run(a, cli.quiet),
         Command::Compare(a) => cmd::compare::run(a),
         Command::Real(a) => cmd::real::run(a, cli.quiet),

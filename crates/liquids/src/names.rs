@@ -13,3 +13,10 @@ where
 {
     PossibleValuesParser::new(all.iter().map(|&v| name(v))).try_map(|s| s.parse::<T>())
 }
+
+/// The parser of an argument that names a network: a path (a run, a checkpoint directory or a
+/// weights file) when it exists, else a shipped network's name (`e1-lstm`, `liquids models`),
+/// written out once into the cache and given as its run directory.
+pub fn network(s: &str) -> Result<std::path::PathBuf, String> {
+    liquids_nets::shipped::locate(std::path::Path::new(s)).map_err(|e| e.to_string())
+}

@@ -84,12 +84,14 @@ fn unknown_names_list_the_valid_ones() {
 fn cross_engine_without_its_peers_says_how_to_install_them_and_writes_nothing() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("xe");
-    let o = liquids(
+    // A shipped network by name, so that the run exists and the peers are what is missing.
+    let o = liquids_cached(
+        &d.path().join("cache"),
         &[
             "bench",
             "cross-engine",
             "--network",
-            "e1-cnn=runs/e1-cnn",
+            "e1-cnn=e1-cnn",
             "--dataset",
             "dataset",
             "--python",
@@ -97,7 +99,6 @@ fn cross_engine_without_its_peers_says_how_to_install_them_and_writes_nothing() 
             "--out",
             out.to_str().unwrap(),
         ],
-        None,
     );
     assert!(!o.status.success());
     let e = stderr(&o);
@@ -122,6 +123,23 @@ fn cross_engine_without_its_peers_says_how_to_install_them_and_writes_nothing() 
     );
     assert!(
         stderr(&o).contains("expected NAME=RUN_DIR"),
+        "{}",
+        stderr(&o)
+    );
+    // A run that is not there is named before anything starts.
+    let o = liquids(
+        &[
+            "bench",
+            "cross-engine",
+            "--network",
+            "a=runs/a",
+            "--out",
+            "x",
+        ],
+        None,
+    );
+    assert!(
+        stderr(&o).contains("runs/a: no such file"),
         "{}",
         stderr(&o)
     );
@@ -1104,5 +1122,127 @@ fn compare_judges_two_evaluations_and_names_what_is_missing() {
         !o.status.success() && stderr(&o).contains("slack 3"),
         "{}",
         stderr(&o)
+    );
+}
+
+/// `liquids` with shipped networks written out into `cache`, not `~/.cache`.
+fn liquids_cached(cache: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_liquids"))
+        .arg("--quiet")
+        .args(args)
+        .env("LIQUIDS_CACHE", cache)
+        .output()
+        .expect("run liquids")
+}
+
+#[test]
+fn shipped_networks_are_listed_and_taken_by_name_wherever_a_checkpoint_is() {
+    let d = tempfile::tempdir().unwrap();
+    let cache = d.path().join("cache");
+    let names = [
+        "e1-cnn", "e1-mfcnn", "e1-lstm", "e2-lstm", "e3-cnn", "e3-mfcnn", "e3-lstm", "e4-lstm",
+    ];
+    let o = liquids_cached(&cache, &["models"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = String::from_utf8_lossy(&o.stdout).into_owned();
+    let index: serde_json::Value =
+        serde_json::from_slice(&liquids_cached(&cache, &["models", "--json"]).stdout).unwrap();
+    let models = index["models"].as_array().unwrap();
+    assert_eq!(
+        models
+            .iter()
+            .map(|m| m["name"].as_str().unwrap())
+            .collect::<Vec<_>>(),
+        names
+    );
+    for m in models {
+        let f1 = m["results"]["best_f1"].as_f64().unwrap();
+        let line = table
+            .lines()
+            .find(|l| l.starts_with(&format!("{} ", m["name"].as_str().unwrap())))
+            .unwrap_or_else(|| panic!("{table}"));
+        assert!(line.contains(&format!("{f1:.3}")), "{line}");
+    }
+
+    // predict by name, on one frame.
+    let frame = d.path().join("frame.png");
+    image::RgbImage::from_fn(64, 48, |x, y| {
+        image::Rgb([(x * 4) as u8, (y * 5) as u8, 128])
+    })
+    .save(&frame)
+    .unwrap();
+    let out = d.path().join("pred");
+    let o = liquids_cached(
+        &cache,
+        &[
+            "predict",
+            "--checkpoint",
+            "e1-cnn",
+            "--input",
+            frame.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(out.join("frame.png").is_file());
+
+    // The name is a run: its config.json says what it was trained for.
+    let o = liquids_cached(
+        &cache,
+        &[
+            "pour",
+            "train-volume",
+            "--dataset",
+            d.path().to_str().unwrap(),
+            "--checkpoint",
+            "e1-cnn",
+            "--out",
+            d.path().join("vol").to_str().unwrap(),
+        ],
+    );
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("a detection network"), "{}", stderr(&o));
+
+    // A name that is neither a path nor shipped: the error lists the names.
+    let o = liquids_cached(
+        &cache,
+        &[
+            "eval",
+            "--checkpoint",
+            "e1-lsmt",
+            "--dataset",
+            d.path().to_str().unwrap(),
+            "--out",
+            d.path().join("ev").to_str().unwrap(),
+        ],
+    );
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(
+        err.contains("e1-lsmt") && err.contains(&names.join(", ")),
+        "{err}"
+    );
+    // An existing path of that name wins over the name.
+    let here = d.path().join("e1-cnn");
+    std::fs::create_dir_all(&here).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_liquids"))
+        .current_dir(d.path())
+        .args([
+            "--quiet",
+            "predict",
+            "--checkpoint",
+            "e1-cnn",
+            "--input",
+            frame.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .env("LIQUIDS_CACHE", &cache)
+        .output()
+        .unwrap();
+    assert!(
+        !o.status.success(),
+        "an empty directory e1-cnn was taken as the shipped network"
     );
 }

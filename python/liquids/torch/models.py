@@ -19,14 +19,15 @@ Shapes: images float32 ``[N, C, H, W]`` in [0, 1] (C = 3 RGB, 4 segmented one-ho
 """
 
 import json
+import os
 from pathlib import Path
-from typing import List, Optional, Tuple
+from typing import Optional, Tuple
 
-import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from .. import shipped
 from .. import weights as wio
 from ..weights import NetConfig
 
@@ -181,9 +182,11 @@ def build(cfg: NetConfig) -> _Net:
 
 
 def load(path, kind: Optional[str] = None) -> _Net:
-    """The network in ``path``: a ``weights.safetensors``, a checkpoint directory holding one,
-    or a run directory (its latest checkpoint). ``kind`` (cnn, mfcnn, lstm), when given, must
-    match the file; a file of another kind raises, saying which it holds."""
+    """The network in ``path``: a shipped network's name (``"e1-lstm"``, :mod:`liquids.shipped`),
+    a ``weights.safetensors``, a checkpoint directory holding one, or a run directory (its
+    latest checkpoint). ``kind`` (cnn, mfcnn, lstm), when given, must match the file; a file of
+    another kind raises, saying which it holds; a name that is neither a path nor shipped
+    raises, listing the shipped names."""
     path = checkpoint_file(path)
     tensors, meta = wio.read(path)
     cfg = wio.config_of(path, tensors, meta, kind)
@@ -209,8 +212,12 @@ def save(net: _Net, path):
 
 def checkpoint_file(path) -> Path:
     """The ``weights.safetensors`` a path names: the file itself, a checkpoint directory, or a
-    run directory (the checkpoint its ``latest.json`` names)."""
+    run directory (the checkpoint its ``latest.json`` names), or a shipped network's name."""
+    if shipped.is_name(path):
+        path = shipped.path(path)
     p = Path(path)
+    if not p.exists() and isinstance(path, str) and os.sep not in path and not path.endswith(".safetensors"):
+        shipped.entry(path)  # neither a path nor a shipped name: raises, listing the names
     if not p.is_dir():
         return p
     if (p / "weights.safetensors").is_file():

@@ -9,9 +9,11 @@
 //! everything downstream of it.
 
 //!
+//! - [`dir`]: the experiment directory's layout ([`ExperimentDir`]);
 //! - [`preset`]: the presets and each stage's training configuration ([`ExperimentPreset`]);
 //! - [`results`]: the report's rows, `results.json` and `stages.json`;
 //! - `report`: `REPORT.md` and the figure grids;
+//! - [`ship`]: the experiment's networks copied into the repository's `models/`;
 //! - here: the stage runner ([`run`]) and when a stage's output is kept ([`config_differences`]).
 
 use std::collections::BTreeMap;
@@ -22,10 +24,13 @@ use liquids_data::{generate, Experiment, Phase, Shard};
 use liquids_nets::run_dir::{resolve, InitRecord, RunDir};
 use liquids_nets::training::{train_observed, TrainConfig};
 
+pub mod dir;
 pub mod preset;
 mod report;
 pub mod results;
+pub mod ship;
 
+pub use dir::ExperimentDir;
 pub use preset::{ExperimentPreset, Iterations};
 pub use results::{ResultRow, Results, Row, StageTime, StageTimes, BOOTSTRAP_RESAMPLES};
 
@@ -58,9 +63,10 @@ pub fn run(
         move |source| Error::Io { path: p, source }
     };
     std::fs::create_dir_all(out).map_err(io(out))?;
+    let dir = ExperimentDir::new(out);
     let mut stages: Vec<(String, f64)> = Vec::new();
     let mut times = StageTimes::read(out)?;
-    let dataset = out.join("dataset");
+    let dataset = dir.dataset();
     progress("dataset");
     let t = Instant::now();
     let made = generate(
@@ -88,7 +94,7 @@ pub fn run(
     for e in order {
         for (kind, task) in ExperimentPreset::networks(e) {
             let name = format!("{}-{}", e.name(), kind.name());
-            let run_dir = out.join("runs").join(&name);
+            let run_dir = dir.run(&name).path().to_path_buf();
             let cfg = preset.train_config(e, kind, task, &dataset, out);
             if let Some(why) = stale(&run_dir, &cfg)? {
                 progress(&format!("{name}: {why}; training it anew"));
@@ -149,7 +155,7 @@ pub fn run(
             if !done {
                 times.record(out, &format!("train {name}"), train_s, resume)?;
             }
-            let eval_dir = out.join("eval").join(&name);
+            let eval_dir = dir.eval(&name);
             let summary_path = eval_dir.join(crate::score::SUMMARY);
             let t = Instant::now();
             // Reused only when the network was not (re)trained just now and the summary, the
@@ -203,9 +209,12 @@ pub fn run(
         }
         figures.push(experiment_grid(e, &dataset, out)?);
     }
-    write_json(&out.join("results.json"), &Results::new(preset, &rows))?;
+    write_json(
+        &dir.file(ExperimentDir::RESULTS),
+        &Results::new(preset, &rows),
+    )?;
     let report = report(preset, &rows, &stages, &times, &figures);
-    let p = out.join("REPORT.md");
+    let p = dir.file(ExperimentDir::REPORT);
     write_atomic(&p, report.as_bytes())?;
     Ok(rows)
 }

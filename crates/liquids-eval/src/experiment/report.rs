@@ -22,8 +22,7 @@ use crate::{write_png, Error, Result};
 pub(crate) fn experiment_grid(e: Experiment, dataset: &Path, out: &Path) -> Result<String> {
     let nets = ExperimentPreset::networks(e);
     let eval_dir = |kind: ModelKind| {
-        out.join("eval")
-            .join(format!("{}-{}", e.name(), kind.name()))
+        super::dir::ExperimentDir::new(out).eval(&format!("{}-{}", e.name(), kind.name()))
     };
     let first = eval_dir(nets[0].0);
     let rows = read_selection(&first).ok_or_else(|| Error::File {
@@ -40,7 +39,7 @@ pub(crate) fn experiment_grid(e: Experiment, dataset: &Path, out: &Path) -> Resu
         })
         .collect();
     let img = compose_grid(dataset, nets[0].1.truth(), &rows, &columns)?;
-    let dir = out.join("figures");
+    let dir = out.join(super::dir::ExperimentDir::FIGURES);
     std::fs::create_dir_all(&dir).map_err(|source| Error::Io {
         path: dir.clone(),
         source,

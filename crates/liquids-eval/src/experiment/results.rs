@@ -83,6 +83,19 @@ fn slack_key(s: f64) -> String {
 }
 
 impl Results {
+    /// Reads `results.json` of the experiment in `dir`.
+    pub fn read(dir: &Path) -> Result<Results> {
+        let p = dir.join(super::dir::ExperimentDir::RESULTS);
+        let text = std::fs::read_to_string(&p).map_err(|source| Error::Io {
+            path: p.clone(),
+            source,
+        })?;
+        serde_json::from_str(&text).map_err(|e| Error::File {
+            path: p,
+            what: e.to_string(),
+        })
+    }
+
     /// The results of `rows` at `preset`.
     pub fn new(preset: &ExperimentPreset, rows: &[Row]) -> Results {
         let rows = rows

@@ -26,6 +26,8 @@ pub struct PanoramaOptions {
     pub exposure_ev: Option<f32>,
     /// Accept a panorama that is not 2:1 (it is stretched over the sphere).
     pub any_aspect: bool,
+    /// Turn it about `+z` by this many radians (0: as the image is).
+    pub yaw_rad: f32,
 }
 
 /// An environment panorama: an equirectangular image around the scene, `z` up; the image's
@@ -46,6 +48,9 @@ pub struct Environment {
     /// turned by `-yaw`.
     yaw: f32,
     cos_sin: (f32, f32),
+    /// The turn it was loaded with ([`PanoramaOptions::yaw_rad`]), which every later turn
+    /// ([`Environment::with_yaw`]) adds to.
+    base_yaw: f32,
 }
 
 impl Environment {
@@ -60,7 +65,16 @@ impl Environment {
             )?,
             Source::Path(p) => hdr::read(p, opts.any_aspect)?,
         };
-        Environment::from_decoded(decoded, opts.exposure_ev)
+        let env = Environment::from_decoded(decoded, opts.exposure_ev)?;
+        Ok(if opts.yaw_rad == 0.0 {
+            env
+        } else {
+            Environment {
+                base_yaw: opts.yaw_rad,
+                ..env
+            }
+            .with_yaw(0.0)
+        })
     }
 
     /// From a decoded panorama; `exposure_ev` applies to HDR ones.
@@ -89,6 +103,7 @@ impl Environment {
             ambient,
             yaw: 0.0,
             cos_sin: (1.0, 0.0),
+            base_yaw: 0.0,
         }
     }
 
@@ -118,8 +133,10 @@ impl Environment {
         })
     }
 
-    /// The same panorama turned by `yaw` radians about `+z` (cheap: the image is shared).
+    /// The same panorama turned by `yaw` radians about `+z` beyond the turn it was loaded with
+    /// (cheap: the image is shared).
     pub fn with_yaw(&self, yaw: f32) -> Environment {
+        let yaw = self.base_yaw + yaw;
         Environment {
             yaw,
             cos_sin: (yaw.cos(), yaw.sin()),
@@ -127,7 +144,7 @@ impl Environment {
         }
     }
 
-    /// Its turn about `+z` (radians).
+    /// Its turn about `+z` (radians), the loaded turn included.
     pub fn yaw(&self) -> f32 {
         self.yaw
     }

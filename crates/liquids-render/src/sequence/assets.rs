@@ -208,7 +208,7 @@ fn export_frames(
     } = open_sim(sim_dir, cfg)?;
     let end = if first_only { first + 1 } else { end };
     let scene = Scene::new(sim.config.scene)?;
-    let camera = cfg.view.camera(scene.focus(), cfg.width, cfg.height);
+    let camera = cfg.camera(scene.focus());
     let env = load_environment(cfg)?;
     let video = Video::open(
         &cfg.background,

@@ -1,8 +1,8 @@
 //! The render variables of one sequence ([`RenderConfig`]) and their parsers.
 
 use crate::background::{PanoramaOptions, Source};
-use crate::camera::View;
 use crate::camera::MAX_SIDE;
+use crate::camera::{CameraJitter, View};
 use crate::surface::SurfaceConfig;
 use crate::texture::{self, Role};
 use crate::thermal::ThermalConfig;
@@ -25,6 +25,13 @@ pub struct RenderConfig {
     /// values and are used as they are.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub env_exposure_ev: Option<f32>,
+    /// The panorama (and a photographic background made from it) turned about the vertical
+    /// by this many radians before any pan (absent: not turned): where the light comes from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env_yaw_rad: Option<f32>,
+    /// The camera moved off the view's pose (absent: the view's camera).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_jitter: Option<CameraJitter>,
     /// Accept a panorama that is not 2:1 (stretched over the sphere).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub env_any_aspect: bool,
@@ -75,6 +82,8 @@ impl Default for RenderConfig {
             background: Source::Builtin(0),
             env: Source::Builtin(0),
             env_exposure_ev: None,
+            env_yaw_rad: None,
+            camera_jitter: None,
             env_any_aspect: false,
             cup_texture: 0,
             bowl_texture: 0,
@@ -231,7 +240,35 @@ impl RenderConfig {
             // Whether any panorama is HDR, only loading tells (`load_environment`).
             crate::background::environment::check_exposure(ev)?;
         }
+        if let Some(y) = self
+            .env_yaw_rad
+            .filter(|y| !(y.is_finite() && y.abs() <= 7.0))
+        {
+            return bad(
+                "env_yaw_rad",
+                y.to_string(),
+                "must be within +-7 radians".into(),
+            );
+        }
+        if let Some(j) = &self.camera_jitter {
+            j.validate()?;
+        }
         self.surface.validate()
+    }
+
+    /// The camera of this configuration for a scene whose pour is at `focus`: the view's,
+    /// moved by `camera_jitter`.
+    pub fn camera(&self, focus: glam::Vec3) -> crate::camera::Camera {
+        let c = self.view.camera(focus, self.width, self.height);
+        match &self.camera_jitter {
+            Some(j) => c.jittered(j),
+            None => c,
+        }
+    }
+
+    /// The panorama's turn before any pan (radians).
+    pub fn env_yaw(&self) -> f32 {
+        self.env_yaw_rad.unwrap_or(0.0)
     }
 
     /// How panoramas are read and mapped.
@@ -239,6 +276,7 @@ impl RenderConfig {
         PanoramaOptions {
             exposure_ev: self.env_exposure_ev,
             any_aspect: self.env_any_aspect,
+            yaw_rad: self.env_yaw(),
         }
     }
 }

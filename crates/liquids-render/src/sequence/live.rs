@@ -53,7 +53,7 @@ impl LiveRenderer {
         let mut cfg = cfg.clone();
         cfg.frames = None;
         cfg.validate()?;
-        let camera = cfg.view.camera(scene.focus(), cfg.width, cfg.height);
+        let camera = cfg.camera(scene.focus());
         let assets = SceneAssets::new(scene, &cfg)?;
         let video = Video::open(
             &cfg.background,

@@ -57,7 +57,7 @@ pub fn render_sequence(
         end,
     } = open_sim(sim_dir, cfg)?;
     let scene = Scene::new(sim.config.scene)?;
-    let camera = cfg.view.camera(scene.focus(), cfg.width, cfg.height);
+    let camera = cfg.camera(scene.focus());
     let meta = RenderMeta {
         format: "liquids-sequence/1".into(),
         code_version: CODE_VERSION.into(),

@@ -84,7 +84,8 @@ struct CrossEngineArgs {
     /// in-domain evaluations (eval/<name>) and, unless --dataset, its dataset.
     #[arg(long, required_unless_present = "network")]
     experiment: Option<PathBuf>,
-    /// A network to score, NAME=RUN_DIR (repeatable; with --experiment, instead of its runs).
+    /// A network to score, NAME=RUN_DIR or NAME=SHIPPED (repeatable; with --experiment,
+    /// instead of its runs).
     #[arg(long, value_parser = parse_network)]
     network: Vec<(String, PathBuf)>,
     /// The dataset whose held-out (E1 test) sequences are the scenes.
@@ -119,7 +120,9 @@ struct CrossEngineArgs {
 
 fn parse_network(s: &str) -> std::result::Result<(String, PathBuf), String> {
     match s.split_once('=') {
-        Some((n, p)) if !n.is_empty() && !p.is_empty() => Ok((n.to_string(), PathBuf::from(p))),
+        Some((n, p)) if !n.is_empty() && !p.is_empty() => {
+            Ok((n.to_string(), crate::names::network(p)?))
+        }
         _ => Err(format!("{s:?}: expected NAME=RUN_DIR")),
     }
 }
@@ -127,7 +130,8 @@ fn parse_network(s: &str) -> std::result::Result<(String, PathBuf), String> {
 /// The networks of an experiment directory: every run under `runs/` that has a checkpoint,
 /// in name order, with its evaluation's summary.
 fn experiment_networks(dir: &std::path::Path) -> Result<Vec<liquids_eval::cross_engine::Network>> {
-    let runs = dir.join("runs");
+    let exp = liquids_eval::experiment::ExperimentDir::new(dir);
+    let runs = exp.runs();
     let mut names: Vec<String> = std::fs::read_dir(&runs)
         .with_context(|| format!("reading {}", runs.display()))?
         .filter_map(|e| e.ok())
@@ -142,7 +146,7 @@ fn experiment_networks(dir: &std::path::Path) -> Result<Vec<liquids_eval::cross_
     Ok(names
         .into_iter()
         .map(|n| {
-            let summary = dir.join("eval").join(&n).join(liquids_eval::score::SUMMARY);
+            let summary = exp.eval(&n).join(liquids_eval::score::SUMMARY);
             liquids_eval::cross_engine::Network {
                 run: runs.join(&n),
                 in_domain: summary.is_file().then_some(summary),
@@ -167,7 +171,7 @@ fn cross_engine(a: CrossEngineArgs, quiet: bool) -> Result<()> {
     }
     let dataset = match (&a.dataset, &a.experiment) {
         (Some(d), _) => d.clone(),
-        (None, Some(e)) => e.join("dataset"),
+        (None, Some(e)) => liquids_eval::experiment::ExperimentDir::new(e).dataset(),
         (None, None) => anyhow::bail!("give --dataset (or --experiment, whose dataset is used)"),
     };
     let python = a.python.clone().unwrap_or_else(|| {

@@ -12,11 +12,13 @@ use crate::names::names;
 
 #[derive(Parser)]
 pub struct Args {
-    /// A training run directory (its latest checkpoint) to evaluate on --dataset.
-    #[arg(long, conflicts_with_all = ["predictions", "checkpoint"])]
+    /// A training run directory (its latest checkpoint) or a shipped network's name (`liquids
+    /// models`) to evaluate on --dataset.
+    #[arg(long, conflicts_with_all = ["predictions", "checkpoint"], value_parser = crate::names::network)]
     run: Option<PathBuf>,
-    /// A checkpoint (.safetensors, ours or PyTorch's) to evaluate on --dataset.
-    #[arg(long, conflicts_with = "predictions")]
+    /// A checkpoint (.safetensors, ours or PyTorch's; a run; a shipped network's name) to
+    /// evaluate on --dataset.
+    #[arg(long, conflicts_with = "predictions", value_parser = crate::names::network)]
     checkpoint: Option<PathBuf>,
     /// The dataset whose test split is scored (with --run or --checkpoint).
     #[arg(long)]

@@ -6,6 +6,7 @@ pub mod dataset;
 pub mod eval;
 pub mod experiment;
 pub mod generate;
+pub mod models;
 pub mod pour;
 pub mod predict;
 pub mod real;

@@ -50,8 +50,8 @@ struct Perception {
     oracle: bool,
     /// The tracking network: a training run (its latest checkpoint) or one of its checkpoint
     /// directories; an LSTM-CNN (or CNN) trained with --task both (E4, from RGB) or --task
-    /// tracking (E3, from the segmented map).
-    #[arg(long, requires = "volume_model")]
+    /// tracking (E3, from the segmented map); or a shipped one's name (`e4-lstm`, `e3-lstm`).
+    #[arg(long, requires = "volume_model", value_parser = crate::names::network)]
     checkpoint: Option<PathBuf>,
     /// The volume model (`liquids pour train-volume --out VOLRUN`).
     #[arg(long, requires = "checkpoint")]
@@ -176,8 +176,9 @@ struct TrainVolumeArgs {
     /// The dataset (`liquids generate`; `--preset pour` is made for this).
     #[arg(long)]
     dataset: PathBuf,
-    /// The tracking network (a training run or one of its checkpoints).
-    #[arg(long)]
+    /// The tracking network (a training run or one of its checkpoints, or a shipped one's
+    /// name: `e4-lstm`, `e3-lstm`).
+    #[arg(long, value_parser = crate::names::network)]
     checkpoint: PathBuf,
     /// The split whose training and test parts are used: the network's by default.
     #[arg(long, value_parser = names(&Experiment::ALL, Experiment::name))]

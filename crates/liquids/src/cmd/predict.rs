@@ -10,8 +10,9 @@ use liquids_nets::{checkpoint, npy, ModelKind};
 
 #[derive(Parser)]
 pub struct Args {
-    /// A checkpoint: ours, a run directory (its latest), or one `torch_nets.py export` wrote.
-    #[arg(long)]
+    /// A checkpoint: a shipped network's name (`liquids models`), ours (a run directory, its
+    /// latest), or one `torch_nets.py export` wrote.
+    #[arg(long, value_parser = crate::names::network)]
     checkpoint: PathBuf,
     /// The network kind, needed only for PyTorch files without our metadata.
     #[arg(long)]

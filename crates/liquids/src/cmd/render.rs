@@ -39,6 +39,21 @@ pub struct Args {
     /// Accept a panorama that is not 2:1 (it is stretched over the sphere).
     #[arg(long)]
     env_any_aspect: bool,
+    /// Turn the panorama (the light, its reflections, a photographic backdrop) about the
+    /// vertical by this many degrees.
+    #[arg(long, value_name = "DEG", allow_hyphen_values = true)]
+    env_yaw: Option<f32>,
+    /// Move the camera's eye off the view's pose by X,Y,Z metres (world axes: x east, y
+    /// north, z up; each at most 0.25).
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true, value_parser = three::<f32>)]
+    camera_offset: Option<[f32; 3]>,
+    /// Turn the camera by YAW,PITCH,ROLL degrees (yaw to the left about the vertical, pitch up,
+    /// roll counter-clockwise; each at most 30).
+    #[arg(long, value_name = "YAW,PITCH,ROLL", allow_hyphen_values = true, value_parser = three::<f32>)]
+    camera_turn: Option<[f32; 3]>,
+    /// Scale the focal length (above 1 zooms in; 0.5..2).
+    #[arg(long, value_name = "F")]
+    focal_scale: Option<f32>,
     /// Source-container texture: 0..6 or its name.
     #[arg(long, default_value = "0")]
     cup_texture: String,
@@ -140,9 +155,36 @@ fn config(a: &Args) -> Result<RenderConfig> {
             ..Default::default()
         },
         thermal: thermal_config(a)?,
+        env_yaw_rad: a.env_yaw.map(f32::to_radians),
+        camera_jitter: (a.camera_offset.is_some()
+            || a.camera_turn.is_some()
+            || a.focal_scale.is_some())
+        .then(|| {
+            let none = liquids_render::camera::CameraJitter::NONE;
+            let [yaw_deg, pitch_deg, roll_deg] =
+                a.camera_turn
+                    .unwrap_or([none.yaw_deg, none.pitch_deg, none.roll_deg]);
+            liquids_render::camera::CameraJitter {
+                offset_m: a.camera_offset.unwrap_or(none.offset_m),
+                yaw_deg,
+                pitch_deg,
+                roll_deg,
+                focal_scale: a.focal_scale.unwrap_or(none.focal_scale),
+            }
+        }),
         ..RenderConfig::default()
     };
     Ok(cfg)
+}
+
+/// `A,B,C`: three numbers.
+fn three<T: std::str::FromStr>(s: &str) -> std::result::Result<[T; 3], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let [a, b, c] = parts.as_slice() else {
+        return Err(format!("{s:?}: expected three comma-separated numbers"));
+    };
+    let num = |t: &str| t.parse::<T>().map_err(|_| format!("{t:?} is not a number"));
+    Ok([num(a)?, num(b)?, num(c)?])
 }
 
 fn thermal_config(a: &Args) -> Result<Option<ThermalConfig>> {

@@ -31,8 +31,9 @@ pub struct Args {
     /// Train on 160x160 crops around liquid (pre-training).
     #[arg(long)]
     crops: bool,
-    /// Start from these weights (a run directory, checkpoint directory or .safetensors).
-    #[arg(long, value_name = "RUN_OR_CKPT")]
+    /// Start from these weights (a run directory, checkpoint directory or .safetensors, or a
+    /// shipped network's name).
+    #[arg(long, value_name = "RUN_OR_CKPT", value_parser = crate::names::network)]
     init: Option<PathBuf>,
     /// Iterations (the paper: 61,000).
     #[arg(long)]
