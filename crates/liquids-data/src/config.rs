@@ -429,6 +429,8 @@ const TOML_HELP: &str = "\
 #   focal_range         the focal length scaled by 1 +- this (at most 0.5)
 #   env_yaw             true: the panorama turned about the vertical at random
 #   exposure_range_ev   an HDR panorama's exposure moved up to this many stops (at most 3)
+#   tint_share          share of sequences whose liquid is coloured (tea, juice; 0..1)
+#   turbidity_max_per_m a tinted liquid also scatters up to this much light per metre (<= 200)
 
 ";
 

@@ -152,6 +152,9 @@ pub struct SequenceEntry {
     /// The panorama's exposure (stops; absent: the default).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub env_exposure_ev: Option<f32>,
+    /// The liquid's tint (absent: clear water).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub liquid_tint: Option<liquids_render::trace::Tint>,
     /// Its part in each experiment.
     pub splits: Splits,
 }
@@ -175,6 +178,7 @@ impl SequenceEntry {
             camera_jitter: self.camera_jitter,
             env_yaw_rad: self.env_yaw_rad,
             env_exposure_ev: self.env_exposure_ev,
+            liquid_tint: self.liquid_tint,
             ..RenderConfig::default()
         }
     }
@@ -287,6 +291,7 @@ pub fn plan(cfg: &DatasetConfig) -> Result<DatasetJson> {
                 camera_jitter: drawn.camera,
                 env_yaw_rad: drawn.env_yaw_rad,
                 env_exposure_ev: drawn.env_exposure_ev,
+                liquid_tint: drawn.liquid_tint,
                 splits: Splits {
                     e1: fixed,
                     e2,
@@ -452,6 +457,7 @@ mod tests {
             "camera_jitter",
             "env_yaw_rad",
             "env_exposure_ev",
+            "liquid_tint",
         ] {
             assert!(
                 !text.contains(key),
@@ -465,6 +471,8 @@ mod tests {
             focal_range: 0.1,
             env_yaw: true,
             exposure_range_ev: 0.0,
+            tint_share: 0.0,
+            turbidity_max_per_m: 0.0,
         };
         let b = plan(&cfg).unwrap();
         for (k, (x, y)) in a.sequences.iter().zip(&b.sequences).enumerate() {

@@ -8,6 +8,7 @@
 //! every other variable of every sequence as it was.
 
 use liquids_render::camera::{CameraJitter, MAX_JITTER_ANGLE_DEG, MAX_JITTER_OFFSET_M};
+use liquids_render::trace::{Tint, TINT_DEPTH_M};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -34,6 +35,12 @@ pub struct Randomise {
     /// An HDR panorama's exposure moved by up to this many stops from its default, uniformly
     /// (stops; 0 off; at most 3). 8-bit panoramas are used as they are.
     pub exposure_range_ev: f32,
+    /// Share of the sequences whose liquid is coloured (tea, juice): its colour through 5 cm
+    /// uniform in `[0.35, 1]` per channel (0 off, at most 1).
+    pub tint_share: f32,
+    /// A tinted liquid is also cloudy, scattering uniform in `[0, turbidity_max_per_m]` per
+    /// metre (0: clear; at most 200).
+    pub turbidity_max_per_m: f32,
 }
 
 /// One sequence's draw: what its render configuration gets.
@@ -45,6 +52,8 @@ pub struct Drawn {
     pub env_yaw_rad: Option<f32>,
     /// The panorama's exposure (stops), when it is randomised.
     pub env_exposure_ev: Option<f32>,
+    /// The liquid's tint, for the sequences drawn to have one.
+    pub liquid_tint: Option<Tint>,
 }
 
 /// The stream of sequence `k`'s randomisation ("randomis" in ASCII), apart from the grid's.
@@ -71,6 +80,12 @@ impl Randomise {
             ),
             ("randomise.focal_range", self.focal_range, 0.5),
             ("randomise.exposure_range_ev", self.exposure_range_ev, 3.0),
+            ("randomise.tint_share", self.tint_share, 1.0),
+            (
+                "randomise.turbidity_max_per_m",
+                self.turbidity_max_per_m,
+                200.0,
+            ),
         ] {
             if !(v.is_finite() && (0.0..=max).contains(&v)) {
                 return Err(Error::BadValue {
@@ -103,6 +118,9 @@ impl Randomise {
         let yaw = std::f32::consts::TAU * rng.random::<f32>();
         let ev = liquids_render::background::DEFAULT_EXPOSURE_EV
             + self.exposure_range_ev * (2.0 * rng.random::<f32>() - 1.0);
+        let tinted = rng.random::<f32>() < self.tint_share;
+        let colour: [f32; 3] = std::array::from_fn(|_| 0.35 + 0.65 * rng.random::<f32>());
+        let turbidity = self.turbidity_max_per_m * rng.random::<f32>();
         Drawn {
             camera: moved.then_some(CameraJitter {
                 offset_m,
@@ -113,6 +131,10 @@ impl Randomise {
             }),
             env_yaw_rad: self.env_yaw.then_some(yaw),
             env_exposure_ev: (self.exposure_range_ev > 0.0).then_some(ev),
+            liquid_tint: tinted.then(|| Tint {
+                turbidity_per_m: turbidity,
+                ..Tint::of_colour(colour, TINT_DEPTH_M)
+            }),
         }
     }
 }
@@ -129,7 +151,16 @@ mod tests {
             focal_range: 0.2,
             env_yaw: true,
             exposure_range_ev: 1.0,
+            tint_share: 0.5,
+            turbidity_max_per_m: 20.0,
         };
+        let tinted = (0..200)
+            .filter(|&k| all.draw(7, k).liquid_tint.is_some())
+            .count();
+        assert!(
+            (70..130).contains(&tinted),
+            "{tinted} of 200 tinted at a share of 0.5"
+        );
         all.validate().unwrap();
         for k in 0..200 {
             let d = all.draw(7, k);
@@ -149,14 +180,23 @@ mod tests {
             }
             .draw(7, k);
             assert_eq!(light.env_yaw_rad, Some(y));
-            assert_eq!(light.camera, None);
+            assert_eq!((light.camera, light.liquid_tint), (None, None));
+            if let Some(t) = d.liquid_tint {
+                t.validate().unwrap();
+                assert!(t.turbidity_per_m <= 20.0);
+            }
         }
         assert_eq!(all.draw(7, 3), all.draw(7, 3));
         assert_ne!(all.draw(7, 3), all.draw(8, 3));
         let off = Randomise::default().draw(7, 3);
         assert_eq!(
-            (off.camera, off.env_yaw_rad, off.env_exposure_ev),
-            (None, None, None)
+            (
+                off.camera,
+                off.env_yaw_rad,
+                off.env_exposure_ev,
+                off.liquid_tint
+            ),
+            (None, None, None, None)
         );
         let err = Randomise {
             camera_angle_deg: 90.0,

@@ -248,6 +248,74 @@ pub struct LiquidOptics {
     /// exact Fresnel reflectance, so `normal` (0.2) is physical and `none` (0) shows no
     /// reflection. Inside the liquid the physical Fresnel share always applies.
     pub reflectivity: f32,
+    /// A coloured or cloudy liquid (tea, juice, milky water); `None`: clear water.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tint: Option<Tint>,
+}
+
+/// What a liquid does to the light crossing it: Beer-Lambert absorption per colour channel, and
+/// a turbidity that scatters light out of the path and the room's ambient light into it (one
+/// isotropic scattering, lit by the panorama's mean colour: a cloudy liquid glows with its
+/// surroundings' light rather than showing what is behind it). Over a path of `d` metres inside
+/// the liquid, the light behind, `L`, becomes `L T + (s / (a + s)) (1 - T) A` per channel, with
+/// `T = exp(-(a + s) d)` and `A` the ambient light.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Tint {
+    /// Absorption coefficient per channel, R, G, B (per metre; 0: that colour passes).
+    pub absorption_per_m: [f32; 3],
+    /// Scattering coefficient, the same for every channel (per metre; 0: clear).
+    pub turbidity_per_m: f32,
+}
+
+/// The depth of liquid (m) through which a tint's colour is given ([`Tint::of_colour`]).
+pub const TINT_DEPTH_M: f32 = 0.05;
+
+impl Tint {
+    /// The largest coefficient [`Tint::validate`] accepts (per metre: 1 % of the light left
+    /// after 5 mm).
+    pub const MAX_PER_M: f32 = 1000.0;
+
+    /// The tint whose colour after `depth_m` metres of liquid is `colour` (each channel in
+    /// (0, 1]), clear of turbidity.
+    pub fn of_colour(colour: [f32; 3], depth_m: f32) -> Tint {
+        Tint {
+            absorption_per_m: colour.map(|c| -c.max(1e-6).ln() / depth_m),
+            turbidity_per_m: 0.0,
+        }
+    }
+
+    /// Checks the coefficients, naming the field.
+    pub fn validate(&self) -> crate::Result<()> {
+        for (name, v) in [
+            ("liquid_tint.absorption_per_m", self.absorption_per_m[0]),
+            ("liquid_tint.absorption_per_m", self.absorption_per_m[1]),
+            ("liquid_tint.absorption_per_m", self.absorption_per_m[2]),
+            ("liquid_tint.turbidity_per_m", self.turbidity_per_m),
+        ] {
+            if !(v.is_finite() && (0.0..=Self::MAX_PER_M).contains(&v)) {
+                return Err(crate::Error::BadValue {
+                    name,
+                    value: v.to_string(),
+                    why: format!("must be in [0, {}] per metre", Self::MAX_PER_M),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The light `behind` seen through `d` metres of the liquid lit by `ambient`.
+    pub fn through(&self, behind: Vec3, d: f32, ambient: Vec3) -> Vec3 {
+        let s = self.turbidity_per_m;
+        let mut out = [0.0f32; 3];
+        for (c, o) in out.iter_mut().enumerate() {
+            let k = self.absorption_per_m[c] + s;
+            let t = (-k * d).exp();
+            let glow = if k > 0.0 { s / k * (1.0 - t) } else { 0.0 };
+            *o = behind[c] * t + glow * ambient[c];
+        }
+        Vec3::from_array(out)
+    }
 }
 
 /// The generator's `normal` reflectivity, which this renderer makes physical.
@@ -377,7 +445,7 @@ impl World {
 
     /// The colour seen along `ray`.
     pub fn radiance(&self, ray: &Ray) -> Vec3 {
-        self.trace(ray, 0, 1.0)
+        self.trace(ray, 0, 1.0, false)
     }
 
     fn background(&self, ray: &Ray, t_max: f32) -> Option<Vec3> {
@@ -387,24 +455,44 @@ impl World {
             .map(|h| h.1)
     }
 
-    fn trace(&self, ray: &Ray, depth: u32, weight: f32) -> Vec3 {
+    /// The light arriving along `ray`; `inside`: the ray runs inside the liquid, whose tint
+    /// (if any) acts on the light over the distance to the surface it meets.
+    fn trace(&self, ray: &Ray, depth: u32, weight: f32, inside: bool) -> Vec3 {
+        match (inside, &self.optics.tint) {
+            (true, Some(tint)) => {
+                let (c, t) = self.trace_surface(ray, depth, weight);
+                if t.is_finite() {
+                    tint.through(c, t, self.env.ambient * self.ambient)
+                } else {
+                    c
+                }
+            }
+            _ => self.trace_surface(ray, depth, weight).0,
+        }
+    }
+
+    /// [`World::trace`] before the tint: the light from the first surface along `ray` and
+    /// its distance (infinite where the ray meets none).
+    fn trace_surface(&self, ray: &Ray, depth: u32, weight: f32) -> (Vec3, f32) {
         let with_liquid = depth < self.max_depth && weight >= self.branch_cut;
         let Some(sh) = self.nearest(ray, with_liquid) else {
-            return self
+            let c = self
                 .background(ray, f32::INFINITY)
                 .unwrap_or_else(|| self.env.lookup(ray.dir));
+            return (c, f32::INFINITY);
         };
         if let Some(c) = self.background(ray, sh.t) {
-            return c;
+            return (c, sh.t);
         }
         let inst = sh.inst;
         let p = ray.at(sh.t);
         let ns = inst.world_vector(inst.bvh.shading_normal(&sh.hit));
         let ng = inst.world_vector(inst.bvh.geometric_normal(&sh.hit));
-        match inst.texture {
+        let c = match inst.texture {
             Some(tex) => self.shade_opaque(ray, p, ns, ng, inst, &tex),
             None => self.shade_liquid(ray, p, ns, ng, depth, weight),
-        }
+        };
+        (c, sh.t)
     }
 
     fn visible(&self, p: Vec3, light: Vec3) -> bool {
@@ -503,7 +591,8 @@ impl World {
                     dir: t,
                     t_min: 0.0,
                 };
-                c += (1.0 - w_reflect) * self.trace(&r, depth + 1, w);
+                // Refracted in from the air: inside; out of the liquid: outside.
+                c += (1.0 - w_reflect) * self.trace(&r, depth + 1, w, entering);
             }
         }
         let w = weight * w_reflect;
@@ -513,7 +602,8 @@ impl World {
                 dir: reflect(ray.dir, n),
                 t_min: 0.0,
             };
-            c += w_reflect * self.trace(&r, depth + 1, w);
+            // Reflected, a ray stays on its side.
+            c += w_reflect * self.trace(&r, depth + 1, w, !entering);
         }
         if entering {
             // Specular highlights of the lights on the surface (Blinn-Phong, Fresnel-weighted).
@@ -669,6 +759,7 @@ mod tests {
             optics: LiquidOptics {
                 ior: 1.33,
                 reflectivity: REFLECTIVITY_NORMAL,
+                tint: None,
             },
             max_depth: 8,
             branch_cut: 0.0,

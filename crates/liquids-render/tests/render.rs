@@ -38,6 +38,7 @@ fn world(instances: Vec<Instance>, env: Arc<Environment>, ior: f32) -> World {
         optics: LiquidOptics {
             ior,
             reflectivity: 0.2,
+            tint: None,
         },
         max_depth: 8,
         branch_cut: 0.0,
@@ -1116,6 +1117,44 @@ fn a_turned_panorama_relights_the_frame_and_a_moved_camera_moves_its_labels() {
     };
     let (a, b) = (centroid_x(&plain.1), centroid_x(&moved.1));
     assert!(b > a + 1.0, "objects' centroid {a} -> {b}");
+    // A tea-coloured liquid, seen from above into the cup: the same labels, and the liquid's
+    // pixels redder against blue than the clear water's.
+    let down = RenderConfig {
+        view: "s-down-near".parse().unwrap(),
+        ..cfg.clone()
+    };
+    let plain = render("down", &down);
+    let tea = render(
+        "tea",
+        &RenderConfig {
+            liquid_tint: Some(liquids_render::trace::Tint::of_colour(
+                [0.9, 0.5, 0.15],
+                liquids_render::trace::TINT_DEPTH_M,
+            )),
+            ..down.clone()
+        },
+    );
+    assert_eq!((&tea.1, &tea.2), (&plain.1, &plain.2));
+    let red_minus_blue = |rgb: &[u8]| {
+        let (c, l) = (
+            image::load_from_memory(rgb).unwrap().to_rgb8(),
+            image::load_from_memory(&plain.1).unwrap().to_rgba8(),
+        );
+        let (mut s, mut n) = (0.0f64, 0.0f64);
+        for (p, q) in c.pixels().zip(l.pixels()) {
+            if q.0[3] == 255 {
+                s += p.0[0] as f64 - p.0[2] as f64;
+                n += 1.0;
+            }
+        }
+        assert!(n > 0.0, "no visible liquid in the frame");
+        s / n
+    };
+    let (clear, tinted) = (red_minus_blue(&plain.0), red_minus_blue(&tea.0));
+    assert!(
+        tinted > clear + 5.0,
+        "liquid R - B: clear {clear}, tea {tinted}"
+    );
     let bad = RenderConfig {
         camera_jitter: Some(CameraJitter {
             focal_scale: 5.0,

@@ -66,6 +66,7 @@ impl SceneAssets {
             optics: LiquidOptics {
                 ior: cfg.ior,
                 reflectivity: cfg.reflectivity,
+                tint: cfg.liquid_tint,
             },
             max_depth: cfg.max_depth,
             branch_cut: cfg.branch_cut,

@@ -43,6 +43,9 @@ pub struct RenderConfig {
     pub ior: f32,
     /// Liquid reflectivity (`normal` 0.2: physical Fresnel; `none` 0.0).
     pub reflectivity: f32,
+    /// A coloured or cloudy liquid (absent: clear water).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub liquid_tint: Option<crate::trace::Tint>,
     /// Render the liquid (false: a negative sequence; labels then have no liquid).
     pub liquid: bool,
     /// Image width (pixels).
@@ -89,6 +92,7 @@ impl Default for RenderConfig {
             bowl_texture: 0,
             ior: 1.33,
             reflectivity: trace::REFLECTIVITY_NORMAL,
+            liquid_tint: None,
             liquid: true,
             width: 400,
             height: 300,
@@ -252,6 +256,9 @@ impl RenderConfig {
         }
         if let Some(j) = &self.camera_jitter {
             j.validate()?;
+        }
+        if let Some(t) = &self.liquid_tint {
+            t.validate()?;
         }
         self.surface.validate()
     }

@@ -54,6 +54,13 @@ pub struct Args {
     /// Scale the focal length (above 1 zooms in; 0.5..2).
     #[arg(long, value_name = "F")]
     focal_scale: Option<f32>,
+    /// A coloured liquid: its colour R,G,B (each 0..1] seen through 5 cm of it (tea is about
+    /// 0.9,0.55,0.25); absent: clear water.
+    #[arg(long, value_name = "R,G,B", value_parser = three::<f32>)]
+    liquid_tint: Option<[f32; 3]>,
+    /// A cloudy liquid: light scattered per metre of path (0: clear; 50 is milky).
+    #[arg(long, value_name = "PER_M")]
+    turbidity: Option<f32>,
     /// Source-container texture: 0..6 or its name.
     #[arg(long, default_value = "0")]
     cup_texture: String,
@@ -156,6 +163,15 @@ fn config(a: &Args) -> Result<RenderConfig> {
         },
         thermal: thermal_config(a)?,
         env_yaw_rad: a.env_yaw.map(f32::to_radians),
+        liquid_tint: (a.liquid_tint.is_some() || a.turbidity.is_some()).then(|| {
+            liquids_render::trace::Tint {
+                turbidity_per_m: a.turbidity.unwrap_or(0.0),
+                ..liquids_render::trace::Tint::of_colour(
+                    a.liquid_tint.unwrap_or([1.0; 3]),
+                    liquids_render::trace::TINT_DEPTH_M,
+                )
+            }
+        }),
         camera_jitter: (a.camera_offset.is_some()
             || a.camera_turn.is_some()
             || a.focal_scale.is_some())
