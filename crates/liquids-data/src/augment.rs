@@ -87,19 +87,10 @@ impl Augment {
                 why: format!("must be in [0, {MAX_COLOUR_JITTER}]"),
             });
         }
-        for (name, v, max) in [
+        crate::check_ranges(&[
             ("augment.blur", self.blur, MAX_BLUR),
             ("augment.noise", self.noise, MAX_NOISE),
-        ] {
-            if !(v.is_finite() && (0.0..=max).contains(&v)) {
-                return Err(Error::BadValue {
-                    name,
-                    value: v.to_string(),
-                    why: format!("must be in [0, {max}]"),
-                });
-            }
-        }
-        Ok(())
+        ])
     }
 
     fn draw(&self, seed: u64, position: u64) -> Draw {

@@ -121,6 +121,21 @@ impl From<liquids_sim::files::PathError> for Error {
 /// Result with this crate's [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
 
+/// Checks that each `(name, value, max)` is a finite value in `[0, max]`, naming the first
+/// field that is not.
+pub(crate) fn check_ranges(fields: &[(&'static str, f32, f32)]) -> Result<()> {
+    for &(name, v, max) in fields {
+        if !(v.is_finite() && (0.0..=max).contains(&v)) {
+            return Err(Error::BadValue {
+                name,
+                value: v.to_string(),
+                why: format!("must be in [0, {max}]"),
+            });
+        }
+    }
+    Ok(())
+}
+
 pub(crate) fn io_err(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
     move |source| Error::Io {
         path: path.to_path_buf(),

@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::seed::derive_seed;
-use crate::{Error, Result};
+use crate::Result;
 
 /// What is randomised per sequence (all off by default: the grid's values alone).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -67,7 +67,7 @@ impl Randomise {
 
     /// Checks every value, naming the field.
     pub fn validate(&self) -> Result<()> {
-        for (name, v, max) in [
+        crate::check_ranges(&[
             (
                 "randomise.camera_offset_m",
                 self.camera_offset_m,
@@ -86,16 +86,7 @@ impl Randomise {
                 self.turbidity_max_per_m,
                 200.0,
             ),
-        ] {
-            if !(v.is_finite() && (0.0..=max).contains(&v)) {
-                return Err(Error::BadValue {
-                    name,
-                    value: v.to_string(),
-                    why: format!("must be in [0, {max}]"),
-                });
-            }
-        }
-        Ok(())
+        ])
     }
 
     /// The draw of sequence `k` of a dataset seeded `seed`.
